@@ -1,0 +1,18 @@
+"""exohinf — real-time nonlinear H∞ control for a 2-DOF hip/knee exoskeleton.
+
+The numerics run in a no-alloc Rust core (``exohinf._exohinf``); :mod:`exohinf.reference` is an
+independent NumPy implementation of the same equations, used as the oracle of the tests.
+State x = [θ1, θ̇1, θ2, θ̇2] (rad, rad/s), input u = [τ1, τ2] (N·m).
+"""
+
+from exohinf._errors import ExohinfError, InputError, ParameterError, RiccatiError
+from exohinf._exohinf import Exoskeleton, ExoParams
+
+__all__ = [
+    "ExoParams",
+    "Exoskeleton",
+    "ExohinfError",
+    "InputError",
+    "ParameterError",
+    "RiccatiError",
+]

@@ -1,0 +1,29 @@
+"""The exception hierarchy of exohinf (raised from Rust and from the NumPy reference alike)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class ExohinfError(Exception):
+    """Base class of every error exohinf raises on purpose."""
+
+
+class ParameterError(ExohinfError, ValueError):
+    """A model parameter or a controller setting outside its allowed range."""
+
+
+class InputError(ExohinfError, ValueError):
+    """An array argument of the wrong shape, an unusable dtype, or a non-finite value."""
+
+
+class RiccatiError(ExohinfError, np.linalg.LinAlgError):
+    """The H∞ Riccati equation has no valid solution at these data.
+
+    ``reason`` names the solver status: ``"NonFiniteInput"``, ``"NoStabilizingSolution"``,
+    ``"NotPositiveDefinite"``, ``"IllConditioned"`` or ``"NoConvergence"``.
+    """
+
+    def __init__(self, message: str, reason: str) -> None:
+        super().__init__(message)
+        self.reason = reason
