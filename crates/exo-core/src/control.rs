@@ -1,0 +1,75 @@
+//! The interface every joint controller implements, so that the H∞ controller and the
+//! baselines run in the same simulator and the same real-time loop.
+
+use crate::types::{Vec2, Vec4};
+
+/// A point of the desired joint trajectory: q_d, q̇_d and q̈_d (the feedforward needs q̈_d).
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct RefPoint {
+    pub q: Vec2,
+    pub dq: Vec2,
+    pub ddq: Vec2,
+}
+
+impl RefPoint {
+    /// The desired state x_d = [q_d1, q̇_d1, q_d2, q̇_d2].
+    pub fn state(&self) -> Vec4 {
+        crate::model::join(&self.q, &self.dq)
+    }
+}
+
+/// A desired joint trajectory, defined for every t (held constant outside its span).
+pub trait Trajectory {
+    fn at(&self, t: f64) -> RefPoint;
+}
+
+/// How a control update went. Anything but `Ok` still comes with a finite torque.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum ControlStatus {
+    #[default]
+    Ok,
+    /// The gain could not be updated this tick (e.g. the Riccati equation had no valid
+    /// solution); the last valid gain was used.
+    HeldLastGain,
+    /// The input (estimate or reference) was not finite; the safe torque was output.
+    NonFiniteInput,
+}
+
+/// Per-tick diagnostics. Controllers without a Riccati equation leave those fields at zero.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Diagnostics {
+    /// Lyapunov function V = ½ eᵀ P e (0 for controllers without a P).
+    pub lyapunov: f64,
+    /// Relative residual of the Riccati solve.
+    pub residual: f64,
+    /// Riccati iterations this tick (QR sweeps or Newton steps).
+    pub iterations: u32,
+    /// Solver path code (see the controller's documentation); 0 when not applicable.
+    pub path: u8,
+}
+
+/// One controller output.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Command {
+    /// Joint torques [τ1, τ2], always finite and within the controller's limits.
+    pub torque: Vec2,
+    pub status: ControlStatus,
+    pub diagnostics: Diagnostics,
+}
+
+/// A joint-torque controller updated once per sample.
+pub trait JointController {
+    /// Prepares for a run starting at state `x0` (clears warm starts and held torques).
+    fn reset(&mut self, x0: &Vec4);
+    /// The torque for the state estimate `x_hat` and the reference at this sample.
+    fn update(&mut self, x_hat: &Vec4, reference: &RefPoint) -> Command;
+}
+
+/// A state estimator fed the measured joint angles once per sample.
+pub trait StateEstimator {
+    /// Starts from the estimate `x0`.
+    fn reset(&mut self, x0: &Vec4);
+    /// The estimate after measuring `y` = [θ1, θ2]; `u_prev` is the torque applied over the
+    /// last sample.
+    fn update(&mut self, y: &Vec2, u_prev: &Vec2) -> Vec4;
+}
