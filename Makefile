@@ -1,0 +1,22 @@
+# Two entry points (see the README): `make reproduce` and `make test`. Both create the virtual
+# environment and build the extension on first use.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+OUT ?= out
+SOURCES := pyproject.toml Cargo.toml $(shell find crates python -name '*.rs' -o -name 'Cargo.toml' 2>/dev/null)
+
+.PHONY: reproduce test
+
+$(VENV)/.installed: $(SOURCES)
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	rm -f python/exohinf/_exohinf*.so  # a stale build would shadow the fresh one
+	$(PY) -m pip install -q -e ".[test]"
+	touch $@
+
+reproduce: $(VENV)/.installed
+	$(VENV)/bin/exohinf reproduce --out $(OUT)
+
+test: $(VENV)/.installed
+	cargo test --workspace --release
+	$(PY) -m pytest

@@ -1,0 +1,369 @@
+//! The nonlinear H∞ controller of the paper (sections 3–4), updated once per sample:
+//!
+//! 1. linearize at the temporary operating point (x*, u*) = (x̂, u_prev):
+//!    A = ∇x[f + g u], B = g(x*);
+//! 2. solve AᵀP + PA + Q − P((2/r)BBᵀ − (1/ρ²)LLᵀ)P = 0 (warm-started from the last sample);
+//! 3. K = (1/r)BᵀP and u = −K(x̂ − x_d) (eq. 50), plus in `Feedforward` mode the flatness
+//!    torque τ_d = M(q_d)q̈_d + C(q_d, q̇_d) + G(q_d) (eq. 33) — our addition, not the paper's;
+//! 4. saturate per joint.
+//!
+//! On a Riccati failure the last valid gain is kept and the status says so; the torque is
+//! always finite.
+
+use core::fmt;
+
+use nalgebra::SMatrix;
+
+use crate::control::{Command, ControlStatus, Diagnostics, JointController, RefPoint};
+use crate::model::{split, Exoskeleton, ModelError};
+use crate::riccati::{self, RiccatiError, RiccatiSettings};
+use crate::types::{Mat4, Mat4x2, Vec2, Vec4};
+
+/// The feedback gain K (2×4).
+pub type Gain = SMatrix<f64, 2, 4>;
+
+/// Which control law.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Mode {
+    /// Exactly the paper's eq. 50: u = −K(x̂ − x_d).
+    Paper,
+    /// u = τ_d − K(x̂ − x_d) with the model-based feedforward τ_d of the reference (default).
+    #[default]
+    Feedforward,
+}
+
+/// What to do when the sampled-data check finds the discretized closed loop unstable.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum SampledCheck {
+    /// Refuse the configuration (default).
+    #[default]
+    Refuse,
+    /// Accept it; the caller is told through [`HinfController::sampled_spectral_radius`].
+    Allow,
+}
+
+/// Controller settings. Every field has a default (see `Default`); `validate()` checks ranges.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HinfSettings {
+    /// State weight Q (symmetric positive semidefinite). Default diag(1e4, 10, 1e4, 10).
+    pub q: Mat4,
+    /// Input weight r > 0. Default 0.01.
+    pub r: f64,
+    /// Attenuation level ρ > 0 (must exceed ρ_min of the linearizations met). Default 10.
+    pub rho: f64,
+    /// Disturbance input matrix L. Default I4 (the paper's choice).
+    pub l: Mat4,
+    /// Sample period [s] > 0. Default 1 ms.
+    pub dt: f64,
+    pub mode: Mode,
+    /// Per-joint torque limits [N·m] > 0 (∞ for none). Default none.
+    pub torque_limit: Vec2,
+    /// Riccati solver settings.
+    pub riccati: RiccatiSettings,
+    pub sampled_check: SampledCheck,
+}
+
+impl Default for HinfSettings {
+    fn default() -> Self {
+        Self {
+            q: Mat4::from_diagonal(&Vec4::new(1e4, 10.0, 1e4, 10.0)),
+            r: 0.01,
+            rho: 10.0,
+            l: Mat4::identity(),
+            dt: 1e-3,
+            mode: Mode::Feedforward,
+            torque_limit: Vec2::new(f64::INFINITY, f64::INFINITY),
+            riccati: RiccatiSettings::default(),
+            sampled_check: SampledCheck::Refuse,
+        }
+    }
+}
+
+/// Why a controller configuration was refused.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ConfigError {
+    /// A setting out of range: which one and the allowed range.
+    Setting { name: &'static str, allowed: &'static str },
+    /// No valid H∞ solution at the configuration point.
+    Riccati(RiccatiError),
+    /// The configuration point is not a valid state.
+    Model(ModelError),
+    /// The zero-order-hold closed loop at the configuration point has spectral radius ≥ 1.
+    SampledUnstable { spectral_radius: f64 },
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Setting { name, allowed } => write!(f, "setting {name} out of range: allowed {allowed}"),
+            Self::Riccati(e) => write!(f, "no valid H-infinity gain at the configuration point: {e}"),
+            Self::Model(e) => write!(f, "invalid configuration point: {e}"),
+            Self::SampledUnstable { spectral_radius } => write!(
+                f,
+                "the sampled closed loop is unstable at this dt: spectral radius {spectral_radius:.4} >= 1 \
+                 (lower the gains (larger r, smaller Q) or the sample period)"
+            ),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for ConfigError {}
+
+fn finite<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> bool {
+    m.iter().all(|v| v.is_finite())
+}
+
+fn is_symmetric_psd(m: &Mat4) -> bool {
+    let scale = m.abs().max().max(f64::MIN_POSITIVE);
+    if (m - m.transpose()).abs().max() > 1e-12 * scale {
+        return false;
+    }
+    let eig = nalgebra::SymmetricEigen::new(*m).eigenvalues;
+    eig.iter().all(|&v| v >= -1e-12 * scale)
+}
+
+impl HinfSettings {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let fail = |name, allowed| Err(ConfigError::Setting { name, allowed });
+        if !(finite(&self.q) && is_symmetric_psd(&self.q)) {
+            return fail("Q", "finite, symmetric positive semidefinite 4x4");
+        }
+        if !(self.r.is_finite() && self.r > 0.0) {
+            return fail("r", "finite and > 0");
+        }
+        if !(self.rho.is_finite() && self.rho > 0.0) {
+            return fail("rho", "finite and > 0");
+        }
+        if !finite(&self.l) {
+            return fail("L", "finite 4x4");
+        }
+        if !(self.dt.is_finite() && self.dt > 0.0) {
+            return fail("dt", "finite and > 0");
+        }
+        if !self.torque_limit.iter().all(|&t| t > 0.0 && !t.is_nan()) {
+            return fail("torque_limit", "> 0 per joint (inf for no limit)");
+        }
+        Ok(())
+    }
+
+    /// S = (2/r)BBᵀ − (1/ρ²)LLᵀ for the input matrix B.
+    fn weight(&self, b: &Mat4x2) -> Mat4 {
+        b * b.transpose() * (2.0 / self.r) - self.l * self.l.transpose() / (self.rho * self.rho)
+    }
+}
+
+/// A Riccati solution and the gain it gives at one operating point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GainPoint {
+    pub p: Mat4,
+    pub k: Gain,
+    pub report: riccati::RiccatiReport,
+}
+
+/// The nonlinear H∞ controller. Construction may fail; `update` never allocates, never
+/// panics and always returns a finite torque.
+#[derive(Clone, Debug)]
+pub struct HinfController {
+    model: Exoskeleton,
+    settings: HinfSettings,
+    /// The last valid Riccati solution and gain (warm start of the next sample).
+    last: GainPoint,
+    /// The torque applied over the last sample: u* of the next linearization.
+    u_prev: Vec2,
+}
+
+impl HinfController {
+    /// Validates the settings and solves the Riccati equation at the configuration point
+    /// (x = 0, u = 0: the leg hanging at rest), refusing a sampled closed loop that is
+    /// unstable there unless `sampled_check` is `Allow`.
+    pub fn new(model: Exoskeleton, settings: HinfSettings) -> Result<Self, ConfigError> {
+        settings.validate()?;
+        let x0 = Vec4::zeros();
+        let u0 = Vec2::zeros();
+        let last = Self::solve_at(&model, &settings, &x0, &u0, None)?;
+        let controller = Self { model, settings, last, u_prev: u0 };
+        if settings.sampled_check == SampledCheck::Refuse {
+            let spectral_radius = controller.sampled_spectral_radius(&x0, &u0)?;
+            if !(spectral_radius < 1.0) {
+                return Err(ConfigError::SampledUnstable { spectral_radius });
+            }
+        }
+        Ok(controller)
+    }
+
+    fn solve_at(
+        model: &Exoskeleton,
+        settings: &HinfSettings,
+        x: &Vec4,
+        u: &Vec2,
+        warm: Option<&Mat4>,
+    ) -> Result<GainPoint, ConfigError> {
+        let lin = model.jacobians(x, u).map_err(ConfigError::Model)?;
+        let s = settings.weight(&lin.b);
+        let sol = riccati::solve_care_warm(&lin.a, &s, &settings.q, warm, &settings.riccati)
+            .map_err(ConfigError::Riccati)?;
+        Ok(GainPoint { p: sol.p, k: lin.b.transpose() * sol.p / settings.r, report: sol.report })
+    }
+
+    pub fn settings(&self) -> &HinfSettings {
+        &self.settings
+    }
+
+    pub fn model(&self) -> &Exoskeleton {
+        &self.model
+    }
+
+    /// The last valid Riccati solution and gain.
+    pub fn last_gain(&self) -> &GainPoint {
+        &self.last
+    }
+
+    /// The Riccati solution and gain at an arbitrary operating point (x, u), cold.
+    pub fn gain_at(&self, x: &Vec4, u: &Vec2) -> Result<GainPoint, ConfigError> {
+        Self::solve_at(&self.model, &self.settings, x, u, None)
+    }
+
+    /// Spectral radius of the zero-order-hold closed loop x(k+1) = (Φ − ΓK)x(k) of the
+    /// linearization at (x, u), with Φ = e^{A dt}, Γ = ∫₀^dt e^{As} ds B taken from the
+    /// exponential of the augmented matrix [[A, B], [0, 0]] dt. Below 1 the sampled loop is
+    /// locally stable; the continuous-time design alone does not guarantee it.
+    pub fn sampled_spectral_radius(&self, x: &Vec4, u: &Vec2) -> Result<f64, ConfigError> {
+        let point = self.gain_at(x, u)?;
+        let lin = self.model.jacobians(x, u).map_err(ConfigError::Model)?;
+        let (phi, gamma) = zero_order_hold(&lin.a, &lin.b, self.settings.dt);
+        let closed = phi - gamma * point.k;
+        Ok(closed.complex_eigenvalues().iter().fold(0.0_f64, |m, z| m.max(z.norm())))
+    }
+
+    /// The feedforward torque τ_d of the reference (zero in `Paper` mode).
+    fn feedforward(&self, reference: &RefPoint) -> Vec2 {
+        match self.settings.mode {
+            Mode::Paper => Vec2::zeros(),
+            Mode::Feedforward => self.model.inverse_dynamics(&reference.q, &reference.dq, &reference.ddq),
+        }
+    }
+
+    fn saturate(&self, u: Vec2) -> Vec2 {
+        let lim = self.settings.torque_limit;
+        Vec2::new(u[0].clamp(-lim[0], lim[0]), u[1].clamp(-lim[1], lim[1]))
+    }
+}
+
+/// Φ = e^{A dt} and Γ = ∫₀^dt e^{As} ds B, from e^{[[A, B], [0, 0]] dt} (Van Loan).
+pub fn zero_order_hold(a: &Mat4, b: &Mat4x2, dt: f64) -> (Mat4, Mat4x2) {
+    let mut aug = SMatrix::<f64, 6, 6>::zeros();
+    aug.fixed_view_mut::<4, 4>(0, 0).copy_from(&(a * dt));
+    aug.fixed_view_mut::<4, 2>(0, 4).copy_from(&(b * dt));
+    let e = aug.exp();
+    (e.fixed_view::<4, 4>(0, 0).into_owned(), e.fixed_view::<4, 2>(0, 4).into_owned())
+}
+
+/// Path codes reported in [`Diagnostics::path`].
+pub mod path_code {
+    /// The gain was held from an earlier sample (Riccati failure this tick).
+    pub const HELD: u8 = 0;
+}
+
+impl JointController for HinfController {
+    fn reset(&mut self, x0: &Vec4) {
+        self.u_prev = Vec2::zeros();
+        if let Ok(point) = Self::solve_at(&self.model, &self.settings, x0, &self.u_prev, None) {
+            self.last = point;
+        }
+    }
+
+    fn update(&mut self, x_hat: &Vec4, reference: &RefPoint) -> Command {
+        let x_d = reference.state();
+        if !(finite(x_hat) && finite(&x_d) && finite(&reference.ddq)) {
+            self.u_prev = Vec2::zeros();
+            return Command { torque: self.u_prev, status: ControlStatus::NonFiniteInput, ..Command::default() };
+        }
+        let (status, path) =
+            match Self::solve_at(&self.model, &self.settings, x_hat, &self.u_prev, Some(&self.last.p)) {
+                Ok(point) => {
+                    self.last = point;
+                    (ControlStatus::Ok, point.report.path.code())
+                }
+                Err(_) => (ControlStatus::HeldLastGain, path_code::HELD),
+            };
+        let e = x_hat - x_d;
+        let torque = self.saturate(self.feedforward(reference) - self.last.k * e);
+        // Finite by construction (finite inputs, finite gain); guarded all the same.
+        let torque = if finite(&torque) { torque } else { Vec2::zeros() };
+        self.u_prev = torque;
+        let diagnostics = Diagnostics {
+            lyapunov: 0.5 * e.dot(&(self.last.p * e)),
+            residual: self.last.report.residual,
+            iterations: self.last.report.iterations,
+            path,
+        };
+        Command { torque, status, diagnostics }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::ExoParams;
+
+    fn model() -> Exoskeleton {
+        match Exoskeleton::new(ExoParams::adult_default()) {
+            Ok(m) => m,
+            Err(e) => unreachable!("{e}"),
+        }
+    }
+
+    #[test]
+    fn high_gain_design_is_refused_at_one_millisecond() {
+        let settings = HinfSettings {
+            q: Mat4::from_diagonal(&Vec4::new(1e5, 100.0, 1e5, 100.0)),
+            r: 0.001,
+            rho: 20.0,
+            ..HinfSettings::default()
+        };
+        match HinfController::new(model(), settings) {
+            Err(ConfigError::SampledUnstable { spectral_radius }) => assert!(spectral_radius > 1.0),
+            other => unreachable!("expected a refusal, got {other:?}"),
+        }
+        let allowed = HinfSettings { sampled_check: SampledCheck::Allow, ..settings };
+        assert!(HinfController::new(model(), allowed).is_ok());
+    }
+
+    #[test]
+    fn default_design_is_stable_sampled() {
+        let Ok(c) = HinfController::new(model(), HinfSettings::default()) else { unreachable!() };
+        let Ok(radius) = c.sampled_spectral_radius(&Vec4::zeros(), &Vec2::zeros()) else { unreachable!() };
+        assert!(radius < 1.0 && radius > 0.9, "{radius}");
+    }
+
+    #[test]
+    fn settings_are_validated() {
+        let bad = HinfSettings { r: 0.0, ..HinfSettings::default() };
+        assert_eq!(HinfController::new(model(), bad).err(), Some(ConfigError::Setting { name: "r", allowed: "finite and > 0" }));
+        let mut q = Mat4::identity();
+        q[(0, 1)] = 1.0;
+        let bad = HinfSettings { q, ..HinfSettings::default() };
+        assert!(matches!(HinfController::new(model(), bad), Err(ConfigError::Setting { name: "Q", .. })));
+    }
+
+    #[test]
+    fn non_finite_estimate_gives_zero_torque_and_a_status() {
+        let Ok(mut c) = HinfController::new(model(), HinfSettings::default()) else { unreachable!() };
+        let cmd = c.update(&Vec4::new(f64::NAN, 0.0, 0.0, 0.0), &RefPoint::default());
+        assert_eq!(cmd.status, ControlStatus::NonFiniteInput);
+        assert_eq!(cmd.torque, Vec2::zeros());
+    }
+
+    #[test]
+    fn feedforward_holds_a_static_pose_without_error() {
+        let Ok(mut c) = HinfController::new(model(), HinfSettings::default()) else { unreachable!() };
+        let q = Vec2::new(0.5, 0.8);
+        let reference = RefPoint { q, ..RefPoint::default() };
+        let x = crate::model::join(&q, &Vec2::zeros());
+        let cmd = c.update(&x, &reference);
+        let (q_, _) = split(&x);
+        let g = c.model().gravity(&q_);
+        assert!((cmd.torque - g).norm() < 1e-12 * g.norm());
+    }
+}
