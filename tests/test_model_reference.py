@@ -9,6 +9,7 @@ project deviates from the printed paper: the printed model does not conserve ene
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -220,7 +221,8 @@ INITIAL_STATES = [
 ]
 
 
-def _integrate(rhs, x0: np.ndarray, t_end: float):  # noqa: ANN001, ANN202
+def _integrate(rhs: Callable[[float, np.ndarray], np.ndarray], x0: np.ndarray, t_end: float):
+    """DOP853, rtol 1e-11, atol 1e-12, sampled at 501 points."""
     return solve_ivp(
         rhs,
         (0.0, t_end),
