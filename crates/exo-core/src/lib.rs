@@ -7,6 +7,7 @@
 //! never panics.
 #![cfg_attr(not(feature = "std"), no_std)]
 
+pub mod baselines;
 pub mod control;
 pub mod model;
 pub mod params;
