@@ -5,8 +5,28 @@ independent NumPy implementation of the same equations, used as the oracle of th
 State x = [θ1, θ̇1, θ2, θ̇2] (rad, rad/s), input u = [τ1, τ2] (N·m).
 """
 
-from exohinf._errors import ExohinfError, InputError, ParameterError, RiccatiError
+from exohinf._errors import (
+    ExohinfError,
+    InputError,
+    ParameterError,
+    RiccatiError,
+    SampledDataWarning,
+)
 from exohinf._exohinf import Exoskeleton, ExoParams
+from exohinf._exohinf import (
+    Disturbance,
+    HinfKalmanFilter,
+    LinearHinfFilter,
+    PdGravityController,
+    Reference,
+)
+from exohinf._exohinf import (
+    BaselineController,
+    ComputedTorqueController,
+    HinfController,
+    SlidingModeController,
+)
+from exohinf.sim import SimResult, simulate
 
 __all__ = [
     "ExoParams",
@@ -15,4 +35,16 @@ __all__ = [
     "InputError",
     "ParameterError",
     "RiccatiError",
+    "SampledDataWarning",
+    "BaselineController",
+    "ComputedTorqueController",
+    "HinfController",
+    "SlidingModeController",
+    "Disturbance",
+    "HinfKalmanFilter",
+    "LinearHinfFilter",
+    "PdGravityController",
+    "Reference",
+    "SimResult",
+    "simulate",
 ]

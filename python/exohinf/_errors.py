@@ -27,3 +27,7 @@ class RiccatiError(ExohinfError, np.linalg.LinAlgError):
     def __init__(self, message: str, reason: str) -> None:
         super().__init__(message)
         self.reason = reason
+
+
+class SampledDataWarning(RuntimeWarning):
+    """A controller whose zero-order-hold closed loop is unstable at its sample period."""

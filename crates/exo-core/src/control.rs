@@ -65,6 +65,20 @@ pub trait JointController {
     fn update(&mut self, x_hat: &Vec4, reference: &RefPoint) -> Command;
 }
 
+/// How the last estimator update went. Anything but `Ok` still comes with a finite estimate.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum EstimatorStatus {
+    #[default]
+    Ok,
+    /// The robust bound could not be honoured this sample (e.g. the H∞ filter's existence
+    /// condition failed) and a fallback update was used.
+    BoundFallback,
+    /// The measurement was not finite; the prediction was kept as the estimate.
+    MeasurementRejected,
+    /// The time update failed (non-finite estimate or torque); the last estimate was held.
+    PredictionFailed,
+}
+
 /// A state estimator fed the measured joint angles once per sample.
 pub trait StateEstimator {
     /// Starts from the estimate `x0`.
@@ -72,4 +86,8 @@ pub trait StateEstimator {
     /// The estimate after measuring `y` = [θ1, θ2]; `u_prev` is the torque applied over the
     /// last sample.
     fn update(&mut self, y: &Vec2, u_prev: &Vec2) -> Vec4;
+    /// The status of the last `update` (estimators that cannot fail keep the default).
+    fn status(&self) -> EstimatorStatus {
+        EstimatorStatus::Ok
+    }
 }

@@ -15,9 +15,10 @@ use core::fmt;
 use nalgebra::SMatrix;
 
 use crate::control::{Command, ControlStatus, Diagnostics, JointController, RefPoint};
-use crate::model::{split, Exoskeleton, ModelError};
-use crate::riccati::{self, RiccatiError, RiccatiSettings};
-use crate::types::{Mat4, Mat4x2, Vec2, Vec4};
+use crate::model::{Exoskeleton, ModelError};
+use crate::plant;
+use crate::riccati::{self, RiccatiError, RiccatiSettings, SolvePath};
+use crate::types::{Mat4, Vec2, Vec4};
 
 /// The feedback gain K (2×4).
 pub type Gain = SMatrix<f64, 2, 4>;
@@ -146,11 +147,6 @@ impl HinfSettings {
         }
         Ok(())
     }
-
-    /// S = (2/r)BBᵀ − (1/ρ²)LLᵀ for the input matrix B.
-    fn weight(&self, b: &Mat4x2) -> Mat4 {
-        b * b.transpose() * (2.0 / self.r) - self.l * self.l.transpose() / (self.rho * self.rho)
-    }
 }
 
 /// A Riccati solution and the gain it gives at one operating point.
@@ -200,8 +196,7 @@ impl HinfController {
         warm: Option<&Mat4>,
     ) -> Result<GainPoint, ConfigError> {
         let lin = model.jacobians(x, u).map_err(ConfigError::Model)?;
-        let s = settings.weight(&lin.b);
-        let sol = riccati::solve_care_warm(&lin.a, &s, &settings.q, warm, &settings.riccati)
+        let sol = riccati::solve_hinf(&lin.a, &lin.b, &settings.q, settings.r, settings.rho, &settings.l, warm, &settings.riccati)
             .map_err(ConfigError::Riccati)?;
         Ok(GainPoint { p: sol.p, k: lin.b.transpose() * sol.p / settings.r, report: sol.report })
     }
@@ -226,14 +221,17 @@ impl HinfController {
 
     /// Spectral radius of the zero-order-hold closed loop x(k+1) = (Φ − ΓK)x(k) of the
     /// linearization at (x, u), with Φ = e^{A dt}, Γ = ∫₀^dt e^{As} ds B taken from the
-    /// exponential of the augmented matrix [[A, B], [0, 0]] dt. Below 1 the sampled loop is
+    /// exponential of the augmented matrix [[A, B], [0, 0]] dt (`plant::zero_order_hold`). Below 1 the sampled loop is
     /// locally stable; the continuous-time design alone does not guarantee it.
     pub fn sampled_spectral_radius(&self, x: &Vec4, u: &Vec2) -> Result<f64, ConfigError> {
         let point = self.gain_at(x, u)?;
         let lin = self.model.jacobians(x, u).map_err(ConfigError::Model)?;
-        let (phi, gamma) = zero_order_hold(&lin.a, &lin.b, self.settings.dt);
+        let (phi, gamma) = plant::zero_order_hold(&lin.a, &lin.b, self.settings.dt).map_err(ConfigError::Model)?;
         let closed = phi - gamma * point.k;
-        Ok(closed.complex_eigenvalues().iter().fold(0.0_f64, |m, z| m.max(z.norm())))
+        // nalgebra's Schur with an iteration cap (configuration time only, not the hot path).
+        let schur = nalgebra::Schur::try_new(closed, f64::EPSILON, 10_000)
+            .ok_or(ConfigError::Riccati(RiccatiError::NoConvergence { stage: riccati::Stage::ClosedLoopQr }))?;
+        Ok(schur.complex_eigenvalues().iter().fold(0.0_f64, |m, z| m.max(libm::hypot(z.re, z.im))))
     }
 
     /// The feedforward torque τ_d of the reference (zero in `Paper` mode).
@@ -250,19 +248,18 @@ impl HinfController {
     }
 }
 
-/// Φ = e^{A dt} and Γ = ∫₀^dt e^{As} ds B, from e^{[[A, B], [0, 0]] dt} (Van Loan).
-pub fn zero_order_hold(a: &Mat4, b: &Mat4x2, dt: f64) -> (Mat4, Mat4x2) {
-    let mut aug = SMatrix::<f64, 6, 6>::zeros();
-    aug.fixed_view_mut::<4, 4>(0, 0).copy_from(&(a * dt));
-    aug.fixed_view_mut::<4, 2>(0, 4).copy_from(&(b * dt));
-    let e = aug.exp();
-    (e.fixed_view::<4, 4>(0, 0).into_owned(), e.fixed_view::<4, 2>(0, 4).into_owned())
-}
-
-/// Path codes reported in [`Diagnostics::path`].
-pub mod path_code {
-    /// The gain was held from an earlier sample (Riccati failure this tick).
-    pub const HELD: u8 = 0;
+/// The code of a Riccati path in [`Diagnostics::path`]: 0 = gain held from an earlier
+/// sample (Riccati failure this tick), 1 = Schur, 2 = Schur + Newton refinement, 3 = warm
+/// Newton accepted, 4 and 5 = warm start rejected, then Schur (refined).
+pub fn path_code(path: Option<SolvePath>) -> u8 {
+    match path {
+        None => 0,
+        Some(SolvePath::Schur) => 1,
+        Some(SolvePath::SchurRefined) => 2,
+        Some(SolvePath::Warm) => 3,
+        Some(SolvePath::WarmFallbackToSchur) => 4,
+        Some(SolvePath::WarmFallbackToSchurRefined) => 5,
+    }
 }
 
 impl JointController for HinfController {
@@ -283,9 +280,9 @@ impl JointController for HinfController {
             match Self::solve_at(&self.model, &self.settings, x_hat, &self.u_prev, Some(&self.last.p)) {
                 Ok(point) => {
                     self.last = point;
-                    (ControlStatus::Ok, point.report.path.code())
+                    (ControlStatus::Ok, path_code(Some(point.report.path)))
                 }
-                Err(_) => (ControlStatus::HeldLastGain, path_code::HELD),
+                Err(_) => (ControlStatus::HeldLastGain, path_code(None)),
             };
         let e = x_hat - x_d;
         let torque = self.saturate(self.feedforward(reference) - self.last.k * e);
@@ -295,7 +292,7 @@ impl JointController for HinfController {
         let diagnostics = Diagnostics {
             lyapunov: 0.5 * e.dot(&(self.last.p * e)),
             residual: self.last.report.residual,
-            iterations: self.last.report.iterations,
+            iterations: self.last.report.iterations(),
             path,
         };
         Command { torque, status, diagnostics }
@@ -314,16 +311,18 @@ mod tests {
         }
     }
 
+    /// Q = diag(1e5, 100, 1e5, 100), r = 1e-4: stable in continuous time (max Re λ ≈ −32),
+    /// spectral radius ≈ 5.2 under a 1 ms zero-order hold (SciPy's ARE + expm agree).
     #[test]
     fn high_gain_design_is_refused_at_one_millisecond() {
         let settings = HinfSettings {
             q: Mat4::from_diagonal(&Vec4::new(1e5, 100.0, 1e5, 100.0)),
-            r: 0.001,
+            r: 1e-4,
             rho: 20.0,
             ..HinfSettings::default()
         };
         match HinfController::new(model(), settings) {
-            Err(ConfigError::SampledUnstable { spectral_radius }) => assert!(spectral_radius > 1.0),
+            Err(ConfigError::SampledUnstable { spectral_radius }) => assert!(spectral_radius > 5.0 && spectral_radius < 5.3),
             other => unreachable!("expected a refusal, got {other:?}"),
         }
         let allowed = HinfSettings { sampled_check: SampledCheck::Allow, ..settings };
@@ -362,8 +361,7 @@ mod tests {
         let reference = RefPoint { q, ..RefPoint::default() };
         let x = crate::model::join(&q, &Vec2::zeros());
         let cmd = c.update(&x, &reference);
-        let (q_, _) = split(&x);
-        let g = c.model().gravity(&q_);
+        let g = c.model().gravity(&q);
         assert!((cmd.torque - g).norm() < 1e-12 * g.norm());
     }
 }

@@ -9,8 +9,13 @@
 
 pub mod baselines;
 pub mod control;
+pub mod filter;
+pub mod hinf;
 pub mod model;
 pub mod params;
+pub mod plant;
+pub mod riccati;
+pub mod trajectory;
 
 pub use model::{Exoskeleton, ModelError};
 pub use params::{ExoParams, ParamError};

@@ -50,6 +50,14 @@ pub fn fixed<const R: usize, const C: usize>(obj: &Bound<'_, PyAny>, name: &str)
     Ok(SMatrix::from_row_slice(&values))
 }
 
+/// A 1-D array of any length.
+pub fn vector(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<f64>> {
+    match read(obj, name)? {
+        (shape, values) if shape.len() == 1 => Ok(values),
+        (shape, _) => Err(wrong_shape(name, "(n,)", &shape)),
+    }
+}
+
 /// A 2-D array of any shape, returned as (rows, cols, row-major values).
 pub fn matrix(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<(usize, usize, Vec<f64>)> {
     match read(obj, name)? {

@@ -3,13 +3,20 @@
 
 use pyo3::prelude::*;
 
+mod control;
 mod convert;
 mod errors;
+mod filter;
 mod model;
+mod sim;
 
 #[pymodule]
 fn _exohinf(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<model::PyExoParams>()?;
     m.add_class::<model::PyExoskeleton>()?;
+    control::register(m)?;
+    m.add_class::<filter::PyHinfKalmanFilter>()?;
+    m.add_class::<filter::PyLinearHinfFilter>()?;
+    sim::register(m)?;
     Ok(())
 }

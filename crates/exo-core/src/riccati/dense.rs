@@ -1,0 +1,391 @@
+//! Column-major dense kernels with a runtime order: the storage every Riccati kernel works in.
+//!
+//! A view is a slice plus a leading dimension: element (i, j) sits at `data[i + j * ld]`. The
+//! solver's entry points check once that each slice holds the matrix they describe, so every
+//! index below is in range by construction (the slice bounds checks stay as a second line of
+//! defence and cannot fire).
+
+use core::ops::{Index, IndexMut};
+
+/// A read-only column-major view.
+#[derive(Clone, Copy)]
+pub(crate) struct MatRef<'a> {
+    data: &'a [f64],
+    ld: usize,
+}
+
+/// A mutable column-major view.
+pub(crate) struct MatMut<'a> {
+    data: &'a mut [f64],
+    ld: usize,
+}
+
+impl<'a> MatRef<'a> {
+    pub(crate) fn new(data: &'a [f64], ld: usize) -> Self {
+        Self { data, ld }
+    }
+}
+
+impl<'a> MatMut<'a> {
+    pub(crate) fn new(data: &'a mut [f64], ld: usize) -> Self {
+        Self { data, ld }
+    }
+
+    pub(crate) fn rb(&self) -> MatRef<'_> {
+        MatRef { data: self.data, ld: self.ld }
+    }
+
+    /// Column `j`, rows `r0..r1`, as a contiguous slice.
+    #[inline(always)]
+    pub(crate) fn col_mut(&mut self, j: usize, r0: usize, r1: usize) -> &mut [f64] {
+        let base = j * self.ld;
+        &mut self.data[base + r0..base + r1]
+    }
+}
+
+impl Index<(usize, usize)> for MatRef<'_> {
+    type Output = f64;
+    #[inline(always)]
+    fn index(&self, (i, j): (usize, usize)) -> &f64 {
+        &self.data[i + j * self.ld]
+    }
+}
+
+impl Index<(usize, usize)> for MatMut<'_> {
+    type Output = f64;
+    #[inline(always)]
+    fn index(&self, (i, j): (usize, usize)) -> &f64 {
+        &self.data[i + j * self.ld]
+    }
+}
+
+impl IndexMut<(usize, usize)> for MatMut<'_> {
+    #[inline(always)]
+    fn index_mut(&mut self, (i, j): (usize, usize)) -> &mut f64 {
+        &mut self.data[i + j * self.ld]
+    }
+}
+
+/// `dst = src` on the leading `rows × cols` block.
+pub(crate) fn copy(rows: usize, cols: usize, src: MatRef<'_>, dst: &mut MatMut<'_>) {
+    for j in 0..cols {
+        for i in 0..rows {
+            dst[(i, j)] = src[(i, j)];
+        }
+    }
+}
+
+/// `c = a b` with `a` m×k and `b` k×p.
+pub(crate) fn matmul(m: usize, k: usize, p: usize, a: MatRef<'_>, b: MatRef<'_>, c: &mut MatMut<'_>) {
+    for j in 0..p {
+        for i in 0..m {
+            c[(i, j)] = 0.0;
+        }
+        for l in 0..k {
+            let blj = b[(l, j)];
+            if blj != 0.0 {
+                for i in 0..m {
+                    c[(i, j)] += a[(i, l)] * blj;
+                }
+            }
+        }
+    }
+}
+
+/// `c = aᵀ b` with `a` k×m and `b` k×p.
+pub(crate) fn matmul_tn(m: usize, k: usize, p: usize, a: MatRef<'_>, b: MatRef<'_>, c: &mut MatMut<'_>) {
+    for j in 0..p {
+        for i in 0..m {
+            let mut s = 0.0;
+            for l in 0..k {
+                s += a[(l, i)] * b[(l, j)];
+            }
+            c[(i, j)] = s;
+        }
+    }
+}
+
+/// `c = a bᵀ` with `a` m×k and `b` p×k.
+pub(crate) fn matmul_nt(m: usize, k: usize, p: usize, a: MatRef<'_>, b: MatRef<'_>, c: &mut MatMut<'_>) {
+    for j in 0..p {
+        for i in 0..m {
+            c[(i, j)] = 0.0;
+        }
+        for l in 0..k {
+            let bjl = b[(j, l)];
+            if bjl != 0.0 {
+                for i in 0..m {
+                    c[(i, j)] += a[(i, l)] * bjl;
+                }
+            }
+        }
+    }
+}
+
+/// Frobenius norm of the leading `rows × cols` block.
+pub(crate) fn frobenius(rows: usize, cols: usize, a: MatRef<'_>) -> f64 {
+    let mut s = 0.0;
+    for j in 0..cols {
+        for i in 0..rows {
+            s += a[(i, j)] * a[(i, j)];
+        }
+    }
+    libm::sqrt(s)
+}
+
+/// Whether every entry of the leading `rows × cols` block is finite.
+pub(crate) fn all_finite(rows: usize, cols: usize, a: MatRef<'_>) -> bool {
+    let mut s = 0.0;
+    for j in 0..cols {
+        for i in 0..rows {
+            s += a[(i, j)] * 0.0;
+        }
+    }
+    s == 0.0
+}
+
+/// `a ← (a + aᵀ)/2` on the leading n×n block.
+pub(crate) fn symmetrize(n: usize, a: &mut MatMut<'_>) {
+    for j in 0..n {
+        for i in j + 1..n {
+            let m = 0.5 * (a[(i, j)] + a[(j, i)]);
+            a[(i, j)] = m;
+            a[(j, i)] = m;
+        }
+    }
+}
+
+/// The 1-norm (largest column sum) of the leading `rows × cols` block.
+pub(crate) fn norm_one(rows: usize, cols: usize, a: MatRef<'_>) -> f64 {
+    let mut best = 0.0f64;
+    for j in 0..cols {
+        let mut s = 0.0;
+        for i in 0..rows {
+            s += a[(i, j)].abs();
+        }
+        best = best.max(s);
+    }
+    best
+}
+
+/// The ∞-norm (largest row sum) of the leading `rows × cols` block.
+pub(crate) fn norm_inf(rows: usize, cols: usize, a: MatRef<'_>) -> f64 {
+    let mut best = 0.0f64;
+    for i in 0..rows {
+        let mut s = 0.0;
+        for j in 0..cols {
+            s += a[(i, j)].abs();
+        }
+        best = best.max(s);
+    }
+    best
+}
+
+/// Gaussian elimination with partial pivoting on `a` (n×n), applied to the `nrhs` columns of
+/// `b` at the same time (row swaps act on whole rows, so no pivot vector is stored), then back
+/// substitution: on return `b` holds a⁻¹ b. `Err(())` on an exactly zero pivot.
+pub(crate) fn gauss_solve(n: usize, a: &mut MatMut<'_>, b: &mut MatMut<'_>, nrhs: usize) -> Result<(), ()> {
+    for k in 0..n {
+        let mut p = k;
+        let mut best = a[(k, k)].abs();
+        for i in k + 1..n {
+            let v = a[(i, k)].abs();
+            if v > best {
+                best = v;
+                p = i;
+            }
+        }
+        if best == 0.0 || !best.is_finite() {
+            return Err(());
+        }
+        if p != k {
+            for j in k..n {
+                let t = a[(k, j)];
+                a[(k, j)] = a[(p, j)];
+                a[(p, j)] = t;
+            }
+            for j in 0..nrhs {
+                let t = b[(k, j)];
+                b[(k, j)] = b[(p, j)];
+                b[(p, j)] = t;
+            }
+        }
+        let inv = 1.0 / a[(k, k)];
+        for i in k + 1..n {
+            let l = a[(i, k)] * inv;
+            if l != 0.0 {
+                a[(i, k)] = l;
+                for j in k + 1..n {
+                    a[(i, j)] -= l * a[(k, j)];
+                }
+                for j in 0..nrhs {
+                    b[(i, j)] -= l * b[(k, j)];
+                }
+            }
+        }
+    }
+    for j in 0..nrhs {
+        for i in (0..n).rev() {
+            let mut s = b[(i, j)];
+            for l in i + 1..n {
+                s -= a[(i, l)] * b[(l, j)];
+            }
+            b[(i, j)] = s / a[(i, i)];
+        }
+    }
+    Ok(())
+}
+
+/// Solves the `dim`×`dim` system `k x = b` (dim ≤ 4, `k` row-major) by Gaussian elimination
+/// with complete pivoting, replacing a pivot smaller than `smin` by `smin` (as LAPACK dlasy2).
+/// Returns the solution and whether a pivot was perturbed (the system is numerically singular).
+pub(crate) fn solve_small(dim: usize, mut k: [[f64; 4]; 4], mut b: [f64; 4], smin: f64) -> ([f64; 4], bool) {
+    let dim = dim.min(4);
+    let mut perm = [0usize, 1, 2, 3];
+    let mut perturbed = false;
+    for i in 0..dim {
+        let (mut ip, mut jp, mut best) = (i, i, -1.0f64);
+        for (r, row) in k.iter().enumerate().take(dim).skip(i) {
+            for (c, v) in row.iter().enumerate().take(dim).skip(i) {
+                if v.abs() > best {
+                    best = v.abs();
+                    ip = r;
+                    jp = c;
+                }
+            }
+        }
+        k.swap(i, ip);
+        b.swap(i, ip);
+        if jp != i {
+            for row in k.iter_mut() {
+                row.swap(i, jp);
+            }
+            perm.swap(i, jp);
+        }
+        if !(k[i][i].abs() >= smin) {
+            k[i][i] = smin;
+            perturbed = true;
+        }
+        let piv = k[i][i];
+        let pivot_row = k[i];
+        for r in i + 1..dim {
+            let l = k[r][i] / piv;
+            b[r] -= l * b[i];
+            for c in i + 1..dim {
+                k[r][c] -= l * pivot_row[c];
+            }
+        }
+    }
+    let mut x = [0.0; 4];
+    for i in (0..dim).rev() {
+        let mut s = b[i];
+        for c in i + 1..dim {
+            s -= k[i][c] * x[c];
+        }
+        x[i] = s / k[i][i];
+    }
+    let mut out = [0.0; 4];
+    for i in 0..dim {
+        out[perm[i]] = x[i];
+    }
+    (out, perturbed)
+}
+
+/// Eigenvalues of the symmetric n×n matrix `a` (destroyed): Householder tridiagonalization,
+/// then the implicit symmetric QR iteration with Wilkinson shifts (Golub & Van Loan, alg. 8.3.3),
+/// eigenvalues only. `d` and `e` (length ≥ n) are workspace; on return `d[..n]` holds the
+/// eigenvalues (unsorted). `Err(())` if the iteration cap (30 n steps) is hit.
+pub(crate) fn symmetric_eigenvalues(n: usize, a: &mut MatMut<'_>, d: &mut [f64], e: &mut [f64]) -> Result<(), ()> {
+    if n == 0 {
+        return Ok(());
+    }
+    for k in 0..n.saturating_sub(2) {
+        let alpha = a[(k + 1, k)];
+        let mut sigma = 0.0;
+        for i in k + 2..n {
+            sigma += a[(i, k)] * a[(i, k)];
+        }
+        if sigma == 0.0 {
+            e[k] = alpha;
+            continue;
+        }
+        let norm = libm::sqrt(alpha * alpha + sigma);
+        let beta = if alpha <= 0.0 { norm } else { -norm };
+        let v0 = alpha - beta;
+        a[(k + 1, k)] = v0;
+        let tau = 2.0 / (v0 * v0 + sigma);
+        // p = τ A22 v (kept in d), then w = p − (τ/2)(vᵀp) v.
+        let mut vtp = 0.0;
+        for i in k + 1..n {
+            let mut s = 0.0;
+            for j in k + 1..n {
+                s += a[(i, j)] * a[(j, k)];
+            }
+            d[i] = tau * s;
+            vtp += a[(i, k)] * d[i];
+        }
+        let kk = 0.5 * tau * vtp;
+        for i in k + 1..n {
+            d[i] -= kk * a[(i, k)];
+        }
+        for j in k + 1..n {
+            for i in k + 1..n {
+                a[(i, j)] -= a[(i, k)] * d[j] + d[i] * a[(j, k)];
+            }
+        }
+        e[k] = beta;
+    }
+    if n >= 2 {
+        e[n - 2] = a[(n - 1, n - 2)];
+    }
+    for i in 0..n {
+        d[i] = a[(i, i)];
+    }
+    e[n - 1] = 0.0;
+
+    let eps = f64::EPSILON;
+    let mut hi = n - 1;
+    let mut steps = 0usize;
+    while hi > 0 {
+        for i in 0..hi {
+            if e[i].abs() <= eps * (d[i].abs() + d[i + 1].abs()) || e[i].abs() < f64::MIN_POSITIVE {
+                e[i] = 0.0;
+            }
+        }
+        if e[hi - 1] == 0.0 {
+            hi -= 1;
+            continue;
+        }
+        let mut lo = hi - 1;
+        while lo > 0 && e[lo - 1] != 0.0 {
+            lo -= 1;
+        }
+        steps += 1;
+        if steps > 30 * n {
+            return Err(());
+        }
+        let dd = 0.5 * (d[hi - 1] - d[hi]);
+        let eh = e[hi - 1];
+        let root = libm::hypot(dd, eh);
+        let mu = d[hi] - eh * eh / (dd + if dd >= 0.0 { root } else { -root });
+        let mut x = d[lo] - mu;
+        let mut z = e[lo];
+        for k in lo..hi {
+            let r = libm::hypot(x, z);
+            let (c, s) = if r == 0.0 { (1.0, 0.0) } else { (x / r, z / r) };
+            if k > lo {
+                e[k - 1] = r;
+            }
+            let (p, b, q) = (d[k], e[k], d[k + 1]);
+            d[k] = c * c * p + 2.0 * c * s * b + s * s * q;
+            d[k + 1] = s * s * p - 2.0 * c * s * b + c * c * q;
+            e[k] = c * s * (q - p) + (c * c - s * s) * b;
+            if k + 1 < hi {
+                z = s * e[k + 1];
+                e[k + 1] *= c;
+                x = e[k];
+            }
+        }
+    }
+    Ok(())
+}

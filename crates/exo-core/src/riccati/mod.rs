@@ -1,0 +1,606 @@
+//! The H∞ algebraic Riccati equation of the controller, solved without allocation.
+//!
+//! # The equation
+//!
+//! AᵀP + PA + Q − P S P = 0 with S symmetric and possibly indefinite; for the H∞ controller
+//! S = (2/r) B Bᵀ − (1/ρ²) L Lᵀ ([`hinf_weight`]). The wanted P is the *stabilizing* solution
+//! (A − SP Hurwitz), which for the H∞ problem must also be positive definite.
+//!
+//! # Method
+//!
+//! - **Cold path: the ordered Schur method** (Laub 1979). The Hamiltonian
+//!   H = [[A, −S], [−Q, −Aᵀ]] (2n×2n) is reduced to real Schur form Zᵀ H Z = T by Householder
+//!   Hessenberg reduction and the Francis double-shift QR iteration (LAPACK dlahqr, see
+//!   [`schur`](self) internals), then reordered so the n eigenvalues with Re λ < 0 come first by
+//!   swapping adjacent 1×1/2×2 blocks (Bai–Demmel, LAPACK dtrexc/dlaexc, swaps failing the
+//!   stability test are rejected). With Z = [[U11, U12], [U21, U22]], P = U21 U11⁻¹, computed by
+//!   solving U11ᵀ Pᵀ = U21ᵀ with Gaussian elimination with partial pivoting, which also yields
+//!   U11⁻¹ and so the exact reciprocal 1-norm condition number of U11. P is symmetrized; one
+//!   Newton step ([`RiccatiSettings::refine`]) then brings the residual to the rounding level
+//!   and is kept only if it lowers the residual. Optionally the Hamiltonian is balanced first by
+//!   a symplectic diagonal scaling ([`RiccatiSettings::balance`]).
+//! - **Warm path: Newton's method** from the previous sample's P (Newton–Kleinman in correction
+//!   form, each step a Lyapunov solve by Bartels–Stewart on the real Schur form of the closed
+//!   loop). It is accepted only if within [`RiccatiSettings::max_newton_steps`] the relative
+//!   residual reaches [`RiccatiSettings::warm_tol`], A − SP is Hurwitz (max Re λ(A − SP) < 0,
+//!   the eigenvalues from the same QR iteration) and P is positive definite; otherwise the
+//!   cold path runs ([`SolvePath::WarmFallbackToSchur`]). For indefinite S Newton's method is
+//!   not monotone and can converge to a non-stabilizing solution: hence the checks.
+//!
+//! # The report
+//!
+//! Every solve returns a [`RiccatiReport`]: the relative residual
+//!
+//!   ‖AᵀP + PA + Q − PSP‖_F / max(‖ |Q| + |Aᵀ||P| + |P||A| + |P||S||P| ‖_F, MIN_POSITIVE)
+//!
+//! (|·| entrywise: the residual relative to the componentwise magnitude of the terms that
+//! cancel in it, so that its rounding level is a small multiple of ε whatever the scaling and
+//! sparsity of A, S and Q — a normwise scale such as ‖S‖‖P‖² would call a residual "small" that
+//! is large relative to the terms actually present), the extreme eigenvalues of P, max Re λ(A − SP), the QR sweeps and Newton steps
+//! spent, the path taken, rcond(U11) and the Hamiltonian's distance from the imaginary axis.
+//!
+//! # Sizes: why slices inside and const generics outside
+//!
+//! The kernels are written once over column-major slices with a runtime order and a leading
+//! dimension (LAPACK style, module `dense`). The fixed-size entries ([`solve`], [`solve_warm`],
+//! [`solve_hinf`], [`rho_min`]) take nalgebra `SMatrix<f64, N, N>` and give the kernels stack
+//! buffers shaped `[[[f64; N]; N]; 8]` (8N² = the 2N×2N Hamiltonian and its Schur vectors:
+//! stable Rust cannot write `[f64; 4 * N * N]` for a generic N, but it can nest arrays of N);
+//! the dynamic entries ([`solve_dyn`], …) use fixed-capacity stack buffers for orders up to
+//! [`MAX_DYN_ORDER`] = 16 (a 32×32 Hamiltonian, 17 KiB). So there is exactly one algorithm, the
+//! core never allocates, and the n = 4 controller pays only for a 1 KiB buffer. Generic nalgebra
+//! `Dim` code was the alternative, but `Dyn` storage needs `alloc`, so the dynamic path would
+//! have needed a second storage scheme anyway.
+
+mod dense;
+mod gamma;
+mod lyapunov;
+mod newton;
+mod schur;
+mod solver;
+
+use core::fmt;
+
+use nalgebra::SMatrix;
+
+use dense::{MatMut, MatRef};
+
+pub use gamma::{rho_min_by, RhoMin, RhoSearch};
+
+/// Largest order n of the dynamic entries ([`solve_dyn`] and friends).
+pub const MAX_DYN_ORDER: usize = 16;
+/// Largest number of columns of B (and of L) in the dynamic weight builders.
+pub const MAX_DYN_INPUTS: usize = 32;
+
+/// Which cause of [`RiccatiError::NoStabilizingSolution`] was found.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Unstable {
+    /// A Hamiltonian eigenvalue has |Re λ| ≤ `imaginary_axis_tol`·‖H‖_F: on the axis, or too
+    /// near it to tell the stable from the anti-stable invariant subspace.
+    NearImaginaryAxis,
+    /// The Hamiltonian does not have exactly n eigenvalues with Re λ < 0.
+    EigenvalueCount,
+    /// Reordering the Schur form failed its stability test (a stable and an anti-stable
+    /// eigenvalue too close to be separated accurately).
+    SwapRejected,
+    /// The computed P does not make A − SP Hurwitz.
+    ClosedLoopNotHurwitz,
+}
+
+/// Where an iteration cap was hit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// The QR iteration on the Hamiltonian.
+    HamiltonianQr,
+    /// The QR iteration on the closed loop A − SP (the Hurwitz check).
+    ClosedLoopQr,
+    /// The symmetric eigenvalue iteration on P.
+    SymmetricEigen,
+}
+
+/// Why a Riccati solve produced no solution.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RiccatiError {
+    /// A, S, Q (or B, L, r, ρ) contain NaN or ±∞.
+    NonFiniteInput,
+    /// An argument outside its domain: r ≤ 0, ρ ≤ 0, a slice of the wrong length, an order
+    /// above [`MAX_DYN_ORDER`], a singular R, a setting out of range.
+    InvalidArgument { what: &'static str },
+    /// No stabilizing solution: see [`Unstable`]. `stable` of the 2·`order` Hamiltonian
+    /// eigenvalues have Re λ < 0; the smallest |Re λ| is `min_abs_real`, against the absolute
+    /// `tolerance` = `imaginary_axis_tol`·‖H‖_F.
+    NoStabilizingSolution { cause: Unstable, stable: usize, order: usize, min_abs_real: f64, tolerance: f64 },
+    /// A stabilizing solution exists but is not positive definite: no valid H∞ solution.
+    NotPositiveDefinite { min_eig: f64, max_eig: f64 },
+    /// U11 is singular to working precision (rcond < `min_rcond`), or the solution's relative
+    /// residual exceeds `max_residual` (NaN when not computed).
+    IllConditioned { rcond: f64, residual: f64 },
+    /// An iteration cap was hit.
+    NoConvergence { stage: Stage },
+}
+
+impl RiccatiError {
+    /// The status name (`"NoStabilizingSolution"`, …), as Python's `RiccatiError.reason`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::NonFiniteInput => "NonFiniteInput",
+            Self::InvalidArgument { .. } => "InvalidArgument",
+            Self::NoStabilizingSolution { .. } => "NoStabilizingSolution",
+            Self::NotPositiveDefinite { .. } => "NotPositiveDefinite",
+            Self::IllConditioned { .. } => "IllConditioned",
+            Self::NoConvergence { .. } => "NoConvergence",
+        }
+    }
+}
+
+impl fmt::Display for RiccatiError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::NonFiniteInput => write!(f, "non-finite value in the Riccati data"),
+            Self::InvalidArgument { what } => write!(f, "invalid argument: {what}"),
+            Self::NoStabilizingSolution { cause, stable, order, min_abs_real, tolerance } => match cause {
+                Unstable::NearImaginaryAxis => write!(
+                    f,
+                    "no stabilizing solution: the Hamiltonian has an eigenvalue with |Re| = {min_abs_real:.3e} <= tolerance {tolerance:.3e}"
+                ),
+                Unstable::EigenvalueCount => write!(
+                    f,
+                    "no stabilizing solution: the Hamiltonian has {stable} eigenvalues with Re < 0, not {order}"
+                ),
+                Unstable::SwapRejected => write!(
+                    f,
+                    "no stabilizing solution: the stable and anti-stable Hamiltonian eigenvalues are too close to separate (smallest |Re| = {min_abs_real:.3e})"
+                ),
+                Unstable::ClosedLoopNotHurwitz => {
+                    write!(f, "no stabilizing solution: the computed P does not make A - S P Hurwitz")
+                }
+            },
+            Self::NotPositiveDefinite { min_eig, max_eig } => write!(
+                f,
+                "the stabilizing solution is not positive definite (eigenvalues of P from {min_eig:.3e} to {max_eig:.3e})"
+            ),
+            Self::IllConditioned { rcond, residual } => {
+                if residual.is_nan() {
+                    write!(f, "ill-conditioned: U11 is singular to working precision (rcond = {rcond:.3e})")
+                } else {
+                    write!(f, "ill-conditioned: relative residual {residual:.3e} is too large (rcond(U11) = {rcond:.3e})")
+                }
+            }
+            Self::NoConvergence { stage } => write!(f, "iteration cap hit in {stage:?}"),
+        }
+    }
+}
+
+#[cfg(feature = "std")]
+impl std::error::Error for RiccatiError {}
+
+/// Which path produced the solution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SolvePath {
+    /// Ordered Schur method, no refinement (or the refinement did not lower the residual).
+    Schur,
+    /// Ordered Schur method plus one Newton step.
+    SchurRefined,
+    /// Newton's method from the given P, accepted.
+    Warm,
+    /// Newton's method from the given P was rejected; the Schur method ran.
+    WarmFallbackToSchur,
+    /// As `WarmFallbackToSchur`, with the Newton refinement step.
+    WarmFallbackToSchurRefined,
+}
+
+impl SolvePath {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Schur => "Schur",
+            Self::SchurRefined => "SchurRefined",
+            Self::Warm => "Warm",
+            Self::WarmFallbackToSchur => "WarmFallbackToSchur",
+            Self::WarmFallbackToSchurRefined => "WarmFallbackToSchurRefined",
+        }
+    }
+}
+
+/// What a successful solve found (see the module doc for the residual's definition).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RiccatiReport {
+    /// ‖AᵀP + PA + Q − PSP‖_F / max(‖ |Q| + |Aᵀ||P| + |P||A| + |P||S||P| ‖_F, MIN_POSITIVE).
+    pub residual: f64,
+    /// Smallest eigenvalue of P.
+    pub min_eig_p: f64,
+    /// Largest eigenvalue of P.
+    pub max_eig_p: f64,
+    /// max Re λ(A − SP) for the returned P.
+    pub max_real_closed_loop: f64,
+    /// Francis QR sweeps, all stages (Hamiltonian, Lyapunov solves, Hurwitz checks).
+    pub qr_sweeps: u32,
+    /// Newton steps (warm iterations and the refinement step).
+    pub newton_steps: u32,
+    pub path: SolvePath,
+    /// Reciprocal 1-norm condition number of U11 (NaN on the warm path).
+    pub rcond: f64,
+    /// min |Re λ(H)| / ‖H‖_F (NaN on the warm path).
+    pub imaginary_axis_distance: f64,
+}
+
+impl RiccatiReport {
+    /// QR sweeps plus Newton steps.
+    pub fn iterations(&self) -> u32 {
+        self.qr_sweeps + self.newton_steps
+    }
+}
+
+/// Settings of the Riccati solver; every field has a default ([`RiccatiSettings::default`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RiccatiSettings {
+    /// Balance the Hamiltonian by a symplectic diagonal scaling (powers of two) before the QR
+    /// iteration. Default `false`: on the exoskeleton and the random test classes it changed
+    /// the accuracy by nothing measurable after the Newton refinement, and costs time.
+    pub balance: bool,
+    /// A Hamiltonian eigenvalue with |Re λ| ≤ `imaginary_axis_tol`·‖H‖_F counts as on the
+    /// imaginary axis (→ `NoStabilizingSolution`). Default 1e-12. Range [0, 1).
+    pub imaginary_axis_tol: f64,
+    /// Smallest accepted reciprocal 1-norm condition number of U11 (→ `IllConditioned`).
+    /// Default 1e-13. Range [0, 1).
+    pub min_rcond: f64,
+    /// One Newton step after the Schur solution, kept if it lowers the residual. Default `true`.
+    pub refine: bool,
+    /// The warm path is accepted when the relative residual is ≤ this. Default 1e-12.
+    pub warm_tol: f64,
+    /// Newton steps the warm path may take before falling back. Default 6. Range 0..=100.
+    pub max_newton_steps: u32,
+    /// A solution whose relative residual exceeds this is refused (→ `IllConditioned`).
+    /// Default 1e-8. Range (0, ∞].
+    pub max_residual: f64,
+    /// Require P ≻ 0 (the H∞ condition). Default `true`; `false` for a general CARE.
+    pub require_positive_definite: bool,
+    /// P counts as positive definite when λ_min(P) > `pd_rtol`·|λ_max(P)| (and > 0).
+    /// Default 1e-13. Range [0, 1).
+    pub pd_rtol: f64,
+}
+
+impl Default for RiccatiSettings {
+    fn default() -> Self {
+        Self {
+            balance: false,
+            imaginary_axis_tol: 1e-12,
+            min_rcond: 1e-13,
+            refine: true,
+            warm_tol: 1e-12,
+            max_newton_steps: 6,
+            max_residual: 1e-8,
+            require_positive_definite: true,
+            pd_rtol: 1e-13,
+        }
+    }
+}
+
+impl RiccatiSettings {
+    /// Settings for a general CARE (no positive-definiteness requirement).
+    pub fn care() -> Self {
+        Self { require_positive_definite: false, ..Self::default() }
+    }
+
+    /// Checks every field's range (→ `InvalidArgument` naming the field).
+    pub fn validate(&self) -> Result<(), RiccatiError> {
+        let unit = |v: f64| (0.0..1.0).contains(&v);
+        if !unit(self.imaginary_axis_tol) {
+            return Err(RiccatiError::InvalidArgument { what: "imaginary_axis_tol must be in [0, 1)" });
+        }
+        if !unit(self.min_rcond) {
+            return Err(RiccatiError::InvalidArgument { what: "min_rcond must be in [0, 1)" });
+        }
+        if !unit(self.warm_tol) {
+            return Err(RiccatiError::InvalidArgument { what: "warm_tol must be in [0, 1)" });
+        }
+        if self.max_newton_steps > 100 {
+            return Err(RiccatiError::InvalidArgument { what: "max_newton_steps must be at most 100" });
+        }
+        if !(self.max_residual > 0.0) {
+            return Err(RiccatiError::InvalidArgument { what: "max_residual must be > 0" });
+        }
+        if !unit(self.pd_rtol) {
+            return Err(RiccatiError::InvalidArgument { what: "pd_rtol must be in [0, 1)" });
+        }
+        Ok(())
+    }
+}
+
+/// A solution and its report.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RiccatiSolution<const N: usize> {
+    pub p: SMatrix<f64, N, N>,
+    pub report: RiccatiReport,
+}
+
+fn check_weight_scalars(r: f64, rho: f64) -> Result<(), RiccatiError> {
+    if !(r.is_finite() && rho.is_finite()) {
+        return Err(RiccatiError::NonFiniteInput);
+    }
+    if !(r > 0.0) {
+        return Err(RiccatiError::InvalidArgument { what: "r must be > 0" });
+    }
+    if !(rho > 0.0) {
+        return Err(RiccatiError::InvalidArgument { what: "rho must be > 0" });
+    }
+    Ok(())
+}
+
+/// The H∞ weight S = (2/r) B Bᵀ − (1/ρ²) L Lᵀ (symmetric, typically indefinite).
+/// `r` and `rho` must be finite and > 0; B and L finite.
+pub fn hinf_weight<const N: usize, const M: usize, const K: usize>(
+    b: &SMatrix<f64, N, M>,
+    r: f64,
+    rho: f64,
+    l: &SMatrix<f64, N, K>,
+) -> Result<SMatrix<f64, N, N>, RiccatiError> {
+    check_weight_scalars(r, rho)?;
+    if !(b.iter().all(|v| v.is_finite()) && l.iter().all(|v| v.is_finite())) {
+        return Err(RiccatiError::NonFiniteInput);
+    }
+    let s = b * b.transpose() * (2.0 / r) - l * l.transpose() * (1.0 / (rho * rho));
+    Ok((s + s.transpose()) * 0.5)
+}
+
+/// Stack workspace of the fixed-size entries.
+struct FixedWork<const N: usize> {
+    m: [[[f64; N]; N]; 8],
+    v: [[f64; N]; 4],
+}
+
+impl<const N: usize> FixedWork<N> {
+    fn new() -> Self {
+        Self { m: [[[0.0; N]; N]; 8], v: [[0.0; N]; 4] }
+    }
+}
+
+fn solve_fixed<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    s: &SMatrix<f64, N, N>,
+    q: &SMatrix<f64, N, N>,
+    warm: Option<&SMatrix<f64, N, N>>,
+    settings: &RiccatiSettings,
+) -> Result<RiccatiSolution<N>, RiccatiError> {
+    let mut work = FixedWork::<N>::new();
+    let mut p = SMatrix::<f64, N, N>::zeros();
+    let inputs = solver::Inputs {
+        n: N,
+        a: MatRef::new(a.as_slice(), N),
+        s: MatRef::new(s.as_slice(), N),
+        q: MatRef::new(q.as_slice(), N),
+        warm: warm.map(|w| MatRef::new(w.as_slice(), N)),
+    };
+    let report = solver::solve(
+        &inputs,
+        &mut MatMut::new(p.as_mut_slice(), N),
+        work.m.as_flattened_mut().as_flattened_mut(),
+        work.v.as_flattened_mut(),
+        settings,
+    )?;
+    Ok(RiccatiSolution { p, report })
+}
+
+/// The stabilizing solution of AᵀP + PA + Q − PSP = 0 by the ordered Schur method (the cold
+/// path). S and Q should be symmetric (only their symmetric parts matter to the Hamiltonian
+/// method's correctness; pass symmetric matrices).
+pub fn solve<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    s: &SMatrix<f64, N, N>,
+    q: &SMatrix<f64, N, N>,
+    settings: &RiccatiSettings,
+) -> Result<RiccatiSolution<N>, RiccatiError> {
+    solve_fixed(a, s, q, None, settings)
+}
+
+/// As [`solve`], warm-started from `p_prev` (typically the previous sample's P): Newton's
+/// method, falling back to the Schur method when it is not accepted (see the module doc).
+pub fn solve_warm<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    s: &SMatrix<f64, N, N>,
+    q: &SMatrix<f64, N, N>,
+    p_prev: &SMatrix<f64, N, N>,
+    settings: &RiccatiSettings,
+) -> Result<RiccatiSolution<N>, RiccatiError> {
+    solve_fixed(a, s, q, Some(p_prev), settings)
+}
+
+/// The H∞ Riccati equation AᵀP + PA + Q − P[(2/r)BBᵀ − ρ⁻²LLᵀ]P = 0: [`hinf_weight`], then
+/// [`solve`] (or [`solve_warm`] when `p_prev` is given).
+#[allow(clippy::too_many_arguments)]
+pub fn solve_hinf<const N: usize, const M: usize, const K: usize>(
+    a: &SMatrix<f64, N, N>,
+    b: &SMatrix<f64, N, M>,
+    q: &SMatrix<f64, N, N>,
+    r: f64,
+    rho: f64,
+    l: &SMatrix<f64, N, K>,
+    p_prev: Option<&SMatrix<f64, N, N>>,
+    settings: &RiccatiSettings,
+) -> Result<RiccatiSolution<N>, RiccatiError> {
+    let s = hinf_weight(b, r, rho, l)?;
+    solve_fixed(a, &s, q, p_prev, settings)
+}
+
+/// The smallest ρ for which the H∞ equation at (A, B, Q, r, L) has a stabilizing, positive
+/// definite solution (cold path with `settings`), by the bisection of [`rho_min_by`].
+#[allow(clippy::too_many_arguments)]
+pub fn rho_min<const N: usize, const M: usize, const K: usize>(
+    a: &SMatrix<f64, N, N>,
+    b: &SMatrix<f64, N, M>,
+    q: &SMatrix<f64, N, N>,
+    r: f64,
+    l: &SMatrix<f64, N, K>,
+    settings: &RiccatiSettings,
+    search: &RhoSearch,
+) -> Result<RhoMin, RiccatiError> {
+    check_weight_scalars(r, 1.0)?;
+    rho_min_by(|rho| solve_hinf(a, b, q, r, rho, l, None, settings).map(|_| ()), search)
+}
+
+fn check_len(len: usize, needed: usize, what: &'static str) -> Result<(), RiccatiError> {
+    if len < needed {
+        Err(RiccatiError::InvalidArgument { what })
+    } else {
+        Ok(())
+    }
+}
+
+/// Dynamic-order solve: `a`, `s`, `q` (and `p_prev`, `p`) are n×n column-major slices
+/// (length ≥ n²), 1 ≤ n ≤ [`MAX_DYN_ORDER`]. Writes P into `p[..n²]`. The same algorithm as
+/// [`solve`] / [`solve_warm`], in fixed-capacity stack buffers.
+pub fn solve_dyn(
+    n: usize,
+    a: &[f64],
+    s: &[f64],
+    q: &[f64],
+    p_prev: Option<&[f64]>,
+    p: &mut [f64],
+    settings: &RiccatiSettings,
+) -> Result<RiccatiReport, RiccatiError> {
+    if n == 0 || n > MAX_DYN_ORDER {
+        return Err(RiccatiError::InvalidArgument { what: "order must be in 1..=16" });
+    }
+    let n2 = n * n;
+    check_len(a.len(), n2, "A has fewer than n*n entries")?;
+    check_len(s.len(), n2, "S has fewer than n*n entries")?;
+    check_len(q.len(), n2, "Q has fewer than n*n entries")?;
+    check_len(p.len(), n2, "P has fewer than n*n entries")?;
+    if let Some(p0) = p_prev {
+        check_len(p0.len(), n2, "the warm start has fewer than n*n entries")?;
+    }
+    let mut work = [0.0f64; solver::matrix_work_len(MAX_DYN_ORDER)];
+    let mut vwork = [0.0f64; solver::vector_work_len(MAX_DYN_ORDER)];
+    let inputs = solver::Inputs {
+        n,
+        a: MatRef::new(a, n),
+        s: MatRef::new(s, n),
+        q: MatRef::new(q, n),
+        warm: p_prev.map(|w| MatRef::new(w, n)),
+    };
+    solver::solve(&inputs, &mut MatMut::new(p, n), &mut work, &mut vwork, settings)
+}
+
+/// S = (2/r) B Bᵀ − (1/ρ²) L Lᵀ for column-major B (n×m) and L (n×k), into `s` (n×n).
+#[allow(clippy::too_many_arguments)]
+pub fn hinf_weight_dyn(
+    n: usize,
+    m: usize,
+    b: &[f64],
+    r: f64,
+    rho: f64,
+    k: usize,
+    l: &[f64],
+    s: &mut [f64],
+) -> Result<(), RiccatiError> {
+    check_weight_scalars(r, rho)?;
+    check_len(b.len(), n * m, "B has fewer than n*m entries")?;
+    check_len(l.len(), n * k, "L has fewer than n*k entries")?;
+    check_len(s.len(), n * n, "S has fewer than n*n entries")?;
+    if !(b[..n * m].iter().all(|v| v.is_finite()) && l[..n * k].iter().all(|v| v.is_finite())) {
+        return Err(RiccatiError::NonFiniteInput);
+    }
+    let (br, lr) = (MatRef::new(b, n.max(1)), MatRef::new(l, n.max(1)));
+    let (wb, wl) = (2.0 / r, 1.0 / (rho * rho));
+    for j in 0..n {
+        for i in j..n {
+            let mut v = 0.0;
+            for c in 0..m {
+                v += wb * br[(i, c)] * br[(j, c)];
+            }
+            for c in 0..k {
+                v -= wl * lr[(i, c)] * lr[(j, c)];
+            }
+            s[i + j * n] = v;
+            s[j + i * n] = v;
+        }
+    }
+    Ok(())
+}
+
+/// S = B R⁻¹ Bᵀ for column-major B (n×m) and a symmetric invertible R (m×m, possibly
+/// indefinite), into `s` (n×n), m ≤ [`MAX_DYN_INPUTS`]. A singular R (a zero pivot, or a
+/// reciprocal 1-norm condition number below 1e-14) is `InvalidArgument`.
+pub fn care_weight_dyn(n: usize, m: usize, b: &[f64], r: &[f64], s: &mut [f64]) -> Result<(), RiccatiError> {
+    if m == 0 || m > MAX_DYN_INPUTS || n > MAX_DYN_ORDER {
+        return Err(RiccatiError::InvalidArgument { what: "B must have 1..=32 columns and at most 16 rows" });
+    }
+    check_len(b.len(), n * m, "B has fewer than n*m entries")?;
+    check_len(r.len(), m * m, "R has fewer than m*m entries")?;
+    check_len(s.len(), n * n, "S has fewer than n*n entries")?;
+    if !(b[..n * m].iter().all(|v| v.is_finite()) && r[..m * m].iter().all(|v| v.is_finite())) {
+        return Err(RiccatiError::NonFiniteInput);
+    }
+    let mut lu = [0.0f64; MAX_DYN_INPUTS * MAX_DYN_INPUTS];
+    let mut rhs = [0.0f64; MAX_DYN_INPUTS * (MAX_DYN_ORDER + MAX_DYN_INPUTS)];
+    let (rr, br) = (MatRef::new(r, m), MatRef::new(b, n.max(1)));
+    let mut lum = MatMut::new(&mut lu, m);
+    let mut x = MatMut::new(&mut rhs, m);
+    for j in 0..m {
+        for i in 0..m {
+            lum[(i, j)] = rr[(i, j)];
+            x[(i, n + j)] = if i == j { 1.0 } else { 0.0 };
+        }
+    }
+    for j in 0..n {
+        for i in 0..m {
+            x[(i, j)] = br[(j, i)];
+        }
+    }
+    let norm_r = dense::norm_one(m, m, lum.rb());
+    if dense::gauss_solve(m, &mut lum, &mut x, n + m).is_err() {
+        return Err(RiccatiError::InvalidArgument { what: "R is singular" });
+    }
+    let mut norm_inv = 0.0f64;
+    for j in 0..m {
+        let mut sum = 0.0;
+        for i in 0..m {
+            sum += x[(i, n + j)].abs();
+        }
+        norm_inv = norm_inv.max(sum);
+    }
+    if !(1.0 / (norm_r * norm_inv) >= 1e-14) {
+        return Err(RiccatiError::InvalidArgument { what: "R is singular to working precision" });
+    }
+    // x[:, :n] = R⁻¹ Bᵀ; S = B (R⁻¹ Bᵀ), symmetrized.
+    for j in 0..n {
+        for i in 0..n {
+            let mut v = 0.0;
+            for c in 0..m {
+                v += br[(i, c)] * x[(c, j)];
+            }
+            s[i + j * n] = v;
+        }
+    }
+    let mut sm = MatMut::new(s, n.max(1));
+    dense::symmetrize(n, &mut sm);
+    Ok(())
+}
+
+/// ρ_min for column-major data of dynamic order (n ≤ [`MAX_DYN_ORDER`], B n×m, L n×k).
+#[allow(clippy::too_many_arguments)]
+pub fn rho_min_dyn(
+    n: usize,
+    m: usize,
+    k: usize,
+    a: &[f64],
+    b: &[f64],
+    q: &[f64],
+    r: f64,
+    l: &[f64],
+    settings: &RiccatiSettings,
+    search: &RhoSearch,
+) -> Result<RhoMin, RiccatiError> {
+    check_weight_scalars(r, 1.0)?;
+    let mut s = [0.0f64; MAX_DYN_ORDER * MAX_DYN_ORDER];
+    let mut p = [0.0f64; MAX_DYN_ORDER * MAX_DYN_ORDER];
+    rho_min_by(
+        |rho| {
+            hinf_weight_dyn(n, m, b, r, rho, k, l, &mut s)?;
+            solve_dyn(n, a, &s, q, None, &mut p, settings).map(|_| ())
+        },
+        search,
+    )
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,199 @@
+//! The Riccati residual and Newton's method on it.
+//!
+//! Newton's method for R(P) = AᵀP + PA + Q − PSP = 0 is the Newton–Kleinman iteration
+//! (A − SP_k)ᵀ P_{k+1} + P_{k+1} (A − SP_k) = −Q − P_k S P_k; it is run here in the equivalent
+//! correction form (A − SP_k)ᵀ Δ + Δ (A − SP_k) = −R(P_k), P_{k+1} = P_k + Δ, whose right-hand
+//! side is the (small) residual itself, so the update loses less to cancellation. For indefinite
+//! S the iteration is not monotone and need not converge from an arbitrary start; callers cap it
+//! and check the result (see the solver).
+
+use super::dense::{self, MatMut, MatRef};
+use super::lyapunov::{self, LyapunovWork};
+
+/// The data of one Riccati equation AᵀP + PA + Q − PSP = 0, with the norms of a cheap upper
+/// bound of the residual's scale.
+#[derive(Clone, Copy)]
+pub(crate) struct Equation<'a> {
+    pub n: usize,
+    pub a: MatRef<'a>,
+    pub s: MatRef<'a>,
+    pub q: MatRef<'a>,
+    pub norm_a: f64,
+    pub norm_s: f64,
+    pub norm_q: f64,
+}
+
+impl<'a> Equation<'a> {
+    pub(crate) fn new(n: usize, a: MatRef<'a>, s: MatRef<'a>, q: MatRef<'a>) -> Self {
+        Self {
+            n,
+            a,
+            s,
+            q,
+            norm_a: dense::frobenius(n, n, a),
+            norm_s: dense::frobenius(n, n, s),
+            norm_q: dense::frobenius(n, n, q),
+        }
+    }
+
+    /// ‖Q‖_F + 2‖A‖_F‖P‖_F + ‖S‖_F‖P‖_F² ≥ the scale of [`scale`]: dividing by it gives a
+    /// lower bound of the relative residual, used to skip the exact scale while far from
+    /// convergence.
+    fn bound(&self, norm_p: f64) -> f64 {
+        self.norm_q + 2.0 * self.norm_a * norm_p + self.norm_s * norm_p * norm_p
+    }
+}
+
+/// The scale of the relative residual, ‖ |Q| + |Aᵀ||P| + |P||A| + |P||S||P| ‖_F: the
+/// componentwise magnitude of the terms of the equation, so that the rounding level of
+/// evaluating R is a small multiple of ε whatever the structure of A, S and Q.
+/// `x` and `y` are n×n scratch.
+pub(crate) fn scale(eq: &Equation<'_>, p: MatRef<'_>, x: &mut MatMut<'_>, y: &mut MatMut<'_>) -> f64 {
+    let n = eq.n;
+    // y = |S||P|.
+    for j in 0..n {
+        for i in 0..n {
+            let mut v = 0.0;
+            for k in 0..n {
+                v += eq.s[(i, k)].abs() * p[(k, j)].abs();
+            }
+            y[(i, j)] = v;
+        }
+    }
+    // x = |A|ᵀ|P| (|Aᵀ||P| + |P||A| = x + xᵀ).
+    for j in 0..n {
+        for i in 0..n {
+            let mut v = 0.0;
+            for k in 0..n {
+                v += eq.a[(k, i)].abs() * p[(k, j)].abs();
+            }
+            x[(i, j)] = v;
+        }
+    }
+    let mut ss = 0.0;
+    for j in 0..n {
+        for i in 0..n {
+            let mut z = 0.0;
+            for k in 0..n {
+                z += p[(i, k)].abs() * y[(k, j)];
+            }
+            let v = eq.q[(i, j)].abs() + x[(i, j)] + x[(j, i)] + z;
+            ss += v * v;
+        }
+    }
+    libm::sqrt(ss)
+}
+
+/// Scratch of [`residual`]: S P and the closed loop.
+pub(crate) struct ResidualWork<'a> {
+    pub sp: MatMut<'a>,
+    /// On return: the closed loop A − S P.
+    pub ac: MatMut<'a>,
+    /// On return: R(P).
+    pub r: MatMut<'a>,
+}
+
+/// R(P) into `w.r`, A − SP into `w.ac`; returns ‖R‖_F.
+///
+/// Uses R = Mᵀ P + P M + Q with M = A − ½ S P (as AᵀP + PA − PSP = (A − ½SP)ᵀP + P(A − ½SP) for
+/// symmetric S and P): two n×n products.
+pub(crate) fn residual_norm(eq: &Equation<'_>, p: MatRef<'_>, w: &mut ResidualWork<'_>) -> f64 {
+    let n = eq.n;
+    dense::matmul(n, n, n, eq.s, p, &mut w.sp);
+    for j in 0..n {
+        for i in 0..n {
+            w.ac[(i, j)] = eq.a[(i, j)] - 0.5 * w.sp[(i, j)];
+        }
+    }
+    dense::matmul(n, n, n, p, w.ac.rb(), &mut w.r);
+    let mut ss = 0.0;
+    for j in 0..n {
+        for i in j..n {
+            let v = w.r[(i, j)] + w.r[(j, i)] + eq.q[(i, j)];
+            w.r[(i, j)] = v;
+            w.r[(j, i)] = v;
+            ss += if i == j { v * v } else { 2.0 * v * v };
+        }
+    }
+    for j in 0..n {
+        for i in 0..n {
+            w.ac[(i, j)] = eq.a[(i, j)] - w.sp[(i, j)];
+        }
+    }
+    libm::sqrt(ss)
+}
+
+/// The relative residual ‖R(P)‖_F / max([`scale`], MIN_POSITIVE), with R and A − SP left in
+/// `w.res`; `x`, `y` are scratch.
+pub(crate) fn residual(eq: &Equation<'_>, p: MatRef<'_>, w: &mut ResidualWork<'_>, x: &mut MatMut<'_>, y: &mut MatMut<'_>) -> f64 {
+    let r = residual_norm(eq, p, w);
+    r / scale(eq, p, x, y).max(f64::MIN_POSITIVE)
+}
+
+/// Scratch of a Newton step: the residual's, the correction and the Lyapunov solver's.
+pub(crate) struct NewtonWork<'a> {
+    pub res: ResidualWork<'a>,
+    pub delta: MatMut<'a>,
+    pub lyap: LyapunovWork<'a>,
+}
+
+/// Counters shared by the solver's stages.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Counters {
+    pub sweeps: u32,
+    pub newton_steps: u32,
+}
+
+/// One Newton step from P, given `w.res` filled by [`residual`] at P: P ← P + Δ with
+/// (A − SP)ᵀΔ + Δ(A − SP) = −R(P). `Err(())` when the Lyapunov solve fails.
+pub(crate) fn step(n: usize, p: &mut MatMut<'_>, w: &mut NewtonWork<'_>, counters: &mut Counters) -> Result<(), ()> {
+    for j in 0..n {
+        for i in 0..n {
+            w.res.r[(i, j)] = -w.res.r[(i, j)];
+        }
+    }
+    let info = lyapunov::solve(n, w.res.ac.rb(), w.res.r.rb(), &mut w.delta, &mut w.lyap).map_err(|_| ())?;
+    counters.sweeps += info.sweeps;
+    counters.newton_steps += 1;
+    for j in 0..n {
+        for i in 0..n {
+            p[(i, j)] += w.delta[(i, j)];
+        }
+    }
+    dense::symmetrize(n, p);
+    Ok(())
+}
+
+/// Newton's method from the P in `p` until the relative residual is ≤ `tol`, at most
+/// `max_steps` steps. On `Ok(residual)`, `w.res` holds R and A − SP at the returned P.
+/// `Err(())` when the cap is hit, a Lyapunov solve fails, or the residual is not finite.
+pub(crate) fn iterate(
+    eq: &Equation<'_>,
+    p: &mut MatMut<'_>,
+    max_steps: u32,
+    tol: f64,
+    w: &mut NewtonWork<'_>,
+    counters: &mut Counters,
+) -> Result<f64, ()> {
+    let n = eq.n;
+    let mut steps = 0;
+    loop {
+        let r = residual_norm(eq, p.rb(), &mut w.res);
+        if !r.is_finite() {
+            return Err(());
+        }
+        // The cheap bound's relative residual is ≤ the exact one: only when it passes is the
+        // exact scale worth computing.
+        if r <= tol * eq.bound(dense::frobenius(n, n, p.rb())) {
+            let rel = r / scale(eq, p.rb(), &mut w.delta, &mut w.lyap.t).max(f64::MIN_POSITIVE);
+            if rel <= tol {
+                return Ok(rel);
+            }
+        }
+        if steps >= max_steps {
+            return Err(());
+        }
+        step(n, p, w, counters)?;
+        steps += 1;
+    }
+}

@@ -1,0 +1,864 @@
+//! Real Schur form and its reordering, following LAPACK's small-matrix routines:
+//!
+//! - [`hessenberg`]: Householder reduction to upper Hessenberg form (dgehd2), accumulating the
+//!   orthogonal factor (dorghr);
+//! - [`hqr`]: the Francis double-shift QR iteration with the Ahues–Tisseur deflation criterion and
+//!   exceptional shifts every 10 iterations without deflation (dlahqr), 2×2 blocks standardized
+//!   by [`lanv2`] (dlanv2);
+//! - [`reorder_stable`]: moves the eigenvalues with Re λ < 0 to the top by swapping adjacent 1×1
+//!   and 2×2 blocks with the Bai–Demmel direct method (dtrsen → dtrexc → dlaexc), rejecting a swap
+//!   that fails the standard stability test (the swapped-out block's residual exceeds
+//!   10 ε ‖D‖_max, D the 2×2…4×4 block being swapped);
+//! - [`balance_symplectic`]: the diagonal scaling of a Hamiltonian by powers of two that keeps it
+//!   Hamiltonian (dgebal on H, averaged into D = diag(E, E⁻¹)).
+//!
+//! The quasi-triangular result T has 1×1 blocks (real eigenvalues) and standardized 2×2 blocks
+//! [[a, b], [c, a]] with b c < 0 (a complex pair a ± i√|bc|), so the real part of every eigenvalue
+//! sits on the diagonal of T.
+
+use super::dense::{MatMut, MatRef};
+
+const EPS: f64 = f64::EPSILON;
+const SAFMIN: f64 = f64::MIN_POSITIVE;
+
+/// Plane rotation of the rows/columns x, y: x ← c x + s y, y ← c y − s x (BLAS drot).
+#[inline(always)]
+fn rot(x: &mut f64, y: &mut f64, c: f64, s: f64) {
+    let (a, b) = (*x, *y);
+    *x = c * a + s * b;
+    *y = c * b - s * a;
+}
+
+/// Rotates rows `r1`, `r2` of `t` over the columns `c0..c1`.
+fn rot_rows(t: &mut MatMut<'_>, r1: usize, r2: usize, c0: usize, c1: usize, c: f64, s: f64) {
+    for j in c0..c1 {
+        let (mut x, mut y) = (t[(r1, j)], t[(r2, j)]);
+        rot(&mut x, &mut y, c, s);
+        t[(r1, j)] = x;
+        t[(r2, j)] = y;
+    }
+}
+
+/// Rotates columns `k1`, `k2` of `t` over the rows `r0..r1`.
+fn rot_cols(t: &mut MatMut<'_>, k1: usize, k2: usize, r0: usize, r1: usize, c: f64, s: f64) {
+    for i in r0..r1 {
+        let (mut x, mut y) = (t[(i, k1)], t[(i, k2)]);
+        rot(&mut x, &mut y, c, s);
+        t[(i, k1)] = x;
+        t[(i, k2)] = y;
+    }
+}
+
+/// Euclidean norm of a short vector, rescaled only when the plain sum of squares would
+/// under- or overflow.
+fn norm2(x: &[f64]) -> f64 {
+    let mut s = 0.0;
+    for v in x {
+        s += v * v;
+    }
+    if s.is_finite() && s > 1e-280 {
+        return libm::sqrt(s);
+    }
+    let big = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    if big == 0.0 || !big.is_finite() {
+        return big;
+    }
+    let mut s = 0.0;
+    for v in x {
+        let r = v / big;
+        s += r * r;
+    }
+    big * libm::sqrt(s)
+}
+
+/// Householder reflector (LAPACK dlarfg): given α and x, finds β, τ and v = [1, v₂…] with
+/// (I − τ v vᵀ)[α; x] = [β; 0]. Overwrites `alpha` with β and `x` with v₂…; returns τ.
+pub(crate) fn larfg(alpha: &mut f64, x: &mut [f64]) -> f64 {
+    let xnorm = norm2(x);
+    if xnorm == 0.0 {
+        return 0.0;
+    }
+    let a = *alpha;
+    let mut beta = -libm::copysign(libm::hypot(a, xnorm), a);
+    let mut a_s = a;
+    let mut knt = 0;
+    let rsafmn = 1.0 / (SAFMIN / EPS);
+    if beta.abs() < SAFMIN / EPS {
+        // Rescale (rarely needed): β and x are tiny.
+        while beta.abs() < SAFMIN / EPS && knt < 20 {
+            knt += 1;
+            for v in x.iter_mut() {
+                *v *= rsafmn;
+            }
+            beta *= rsafmn;
+            a_s *= rsafmn;
+        }
+        let xn = norm2(x);
+        beta = -libm::copysign(libm::hypot(a_s, xn), a_s);
+    }
+    let tau = (beta - a_s) / beta;
+    let scal = 1.0 / (a_s - beta);
+    for v in x.iter_mut() {
+        *v *= scal;
+    }
+    for _ in 0..knt {
+        beta *= SAFMIN / EPS;
+    }
+    *alpha = beta;
+    tau
+}
+
+/// The result of [`lanv2`]: the standardized block and the rotation.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Lanv2 {
+    pub a: f64,
+    pub b: f64,
+    pub c: f64,
+    pub d: f64,
+    pub cs: f64,
+    pub sn: f64,
+}
+
+/// Schur factorization of a real 2×2 matrix in standardized form (LAPACK dlanv2):
+/// [[a, b], [c, d]] = [[cs, −sn], [sn, cs]] [[aa, bb], [cc, dd]] [[cs, sn], [−sn, cs]] where
+/// either cc = 0 (real eigenvalues aa, dd) or aa = dd and bb·cc < 0 (a complex pair).
+pub(crate) fn lanv2(a: f64, b: f64, c: f64, d: f64) -> Lanv2 {
+    const MULTPL: f64 = 4.0;
+    // SAFMN2 = 2^⌊log2(SAFMIN/EPS)/2⌋, as dlanv2.
+    let safmn2 = libm::pow(2.0, libm::trunc(libm::log2(SAFMIN / EPS) / 2.0));
+    let safmx2 = 1.0 / safmn2;
+    let (mut a, mut b, mut c, mut d) = (a, b, c, d);
+    let (mut cs, mut sn);
+    if c == 0.0 {
+        cs = 1.0;
+        sn = 0.0;
+    } else if b == 0.0 {
+        cs = 0.0;
+        sn = 1.0;
+        core::mem::swap(&mut a, &mut d);
+        b = -c;
+        c = 0.0;
+    } else if a - d == 0.0 && libm::copysign(1.0, b) != libm::copysign(1.0, c) {
+        cs = 1.0;
+        sn = 0.0;
+    } else {
+        let mut temp = a - d;
+        let mut p = 0.5 * temp;
+        let bcmax = b.abs().max(c.abs());
+        let bcmis = b.abs().min(c.abs()) * libm::copysign(1.0, b) * libm::copysign(1.0, c);
+        let mut scale = p.abs().max(bcmax);
+        let mut z = (p / scale) * p + (bcmax / scale) * bcmis;
+        if z >= MULTPL * EPS {
+            // Real eigenvalues.
+            z = p + libm::copysign(libm::sqrt(scale) * libm::sqrt(z), p);
+            a = d + z;
+            d -= (bcmax / z) * bcmis;
+            let tau = libm::hypot(c, z);
+            cs = z / tau;
+            sn = c / tau;
+            b -= c;
+            c = 0.0;
+        } else {
+            // Complex or nearly equal real eigenvalues: make the diagonal equal.
+            let mut count = 0;
+            let mut sigma = b + c;
+            loop {
+                count += 1;
+                scale = temp.abs().max(sigma.abs());
+                if scale >= safmx2 {
+                    sigma *= safmn2;
+                    temp *= safmn2;
+                    if count <= 20 {
+                        continue;
+                    }
+                }
+                if scale <= safmn2 {
+                    sigma *= safmx2;
+                    temp *= safmx2;
+                    if count <= 20 {
+                        continue;
+                    }
+                }
+                break;
+            }
+            p = 0.5 * temp;
+            let mut tau = libm::hypot(sigma, temp);
+            cs = libm::sqrt(0.5 * (1.0 + sigma.abs() / tau));
+            sn = -(p / (tau * cs)) * libm::copysign(1.0, sigma);
+            let aa = a * cs + b * sn;
+            let bb = -a * sn + b * cs;
+            let cc = c * cs + d * sn;
+            let dd = -c * sn + d * cs;
+            a = aa * cs + cc * sn;
+            b = bb * cs + dd * sn;
+            c = -aa * sn + cc * cs;
+            d = -bb * sn + dd * cs;
+            temp = 0.5 * (a + d);
+            a = temp;
+            d = temp;
+            if c != 0.0 {
+                if b != 0.0 {
+                    if libm::copysign(1.0, b) == libm::copysign(1.0, c) {
+                        // Real eigenvalues: reduce to upper triangular form.
+                        let sab = libm::sqrt(b.abs());
+                        let sac = libm::sqrt(c.abs());
+                        p = libm::copysign(sab * sac, c);
+                        tau = 1.0 / libm::sqrt((b + c).abs());
+                        a = temp + p;
+                        d = temp - p;
+                        b -= c;
+                        c = 0.0;
+                        let cs1 = sab * tau;
+                        let sn1 = sac * tau;
+                        let t = cs * cs1 - sn * sn1;
+                        sn = cs * sn1 + sn * cs1;
+                        cs = t;
+                    }
+                } else {
+                    b = -c;
+                    c = 0.0;
+                    let t = cs;
+                    cs = -sn;
+                    sn = t;
+                }
+            }
+        }
+    }
+    Lanv2 { a, b, c, d, cs, sn }
+}
+
+/// Reduces the leading n×n block of `h` to upper Hessenberg form Qᵀ H Q by Householder
+/// reflectors (LAPACK dgehd2); with `z`, sets z = Q (z is overwritten, not multiplied).
+/// The reflector vectors live below the subdiagonal of `h` while they are applied and are
+/// zeroed afterwards.
+pub(crate) fn hessenberg(n: usize, h: &mut MatMut<'_>, mut z: Option<&mut MatMut<'_>>) {
+    if let Some(z) = z.as_deref_mut() {
+        for j in 0..n {
+            for i in 0..n {
+                z[(i, j)] = if i == j { 1.0 } else { 0.0 };
+            }
+        }
+    }
+    for k in 0..n.saturating_sub(2) {
+        let mut alpha = h[(k + 1, k)];
+        let tau = larfg(&mut alpha, h.col_mut(k, k + 2, n));
+        h[(k + 1, k)] = 1.0;
+        if tau != 0.0 {
+            // Left: H[k+1.., k+1..] ← (I − τ v vᵀ) H[k+1.., k+1..].
+            for j in k + 1..n {
+                let mut s = 0.0;
+                for i in k + 1..n {
+                    s += h[(i, k)] * h[(i, j)];
+                }
+                s *= tau;
+                for i in k + 1..n {
+                    h[(i, j)] -= s * h[(i, k)];
+                }
+            }
+            // Right: H[.., k+1..] ← H[.., k+1..] (I − τ v vᵀ).
+            for i in 0..n {
+                let mut s = 0.0;
+                for l in k + 1..n {
+                    s += h[(i, l)] * h[(l, k)];
+                }
+                s *= tau;
+                for l in k + 1..n {
+                    h[(i, l)] -= s * h[(l, k)];
+                }
+            }
+            if let Some(z) = z.as_deref_mut() {
+                for i in 0..n {
+                    let mut s = 0.0;
+                    for l in k + 1..n {
+                        s += z[(i, l)] * h[(l, k)];
+                    }
+                    s *= tau;
+                    for l in k + 1..n {
+                        z[(i, l)] -= s * h[(l, k)];
+                    }
+                }
+            }
+        }
+        h[(k + 1, k)] = alpha;
+        for i in k + 2..n {
+            h[(i, k)] = 0.0;
+        }
+    }
+}
+
+/// The Francis double-shift QR iteration on the upper Hessenberg n×n block of `h`
+/// (LAPACK dlahqr with ilo = 1, ihi = n). With `want_t` the full quasi-triangular Schur form
+/// is computed, otherwise only the diagonal blocks (the eigenvalues) are; with `z` the
+/// transformations are accumulated into it (z ← z Q). Adds the number of QR sweeps to
+/// `sweeps`; `Err(())` when an eigenvalue needs more than 30·max(10, n) sweeps.
+pub(crate) fn hqr(n: usize, h: &mut MatMut<'_>, mut z: Option<&mut MatMut<'_>>, want_t: bool, sweeps: &mut u32) -> Result<(), ()> {
+    const KEXSH: usize = 10;
+    const DAT1: f64 = 0.75;
+    const DAT2: f64 = -0.4375;
+    if n <= 1 {
+        return Ok(());
+    }
+    for j in 0..n.saturating_sub(3) {
+        h[(j + 2, j)] = 0.0;
+        h[(j + 3, j)] = 0.0;
+    }
+    if n >= 3 {
+        h[(n - 1, n - 3)] = 0.0;
+    }
+    let ulp = EPS;
+    let smlnum = SAFMIN * (n as f64 / ulp);
+    let (mut i1, mut i2) = (0usize, n - 1);
+    let itmax = 30 * n.max(10);
+    let mut kdefl = 0usize;
+    // `i` is the last row of the active block; the loop ends when i would go below row 0.
+    let mut i = n - 1;
+    loop {
+        let mut l = 0usize;
+        let mut converged = false;
+        for _its in 0..=itmax {
+            // Look for a single small subdiagonal element.
+            let mut k = i;
+            while k > l {
+                let hkk1 = h[(k, k - 1)].abs();
+                if hkk1 <= smlnum {
+                    break;
+                }
+                let mut tst = h[(k - 1, k - 1)].abs() + h[(k, k)].abs();
+                if tst == 0.0 {
+                    if k >= 2 {
+                        tst += h[(k - 1, k - 2)].abs();
+                    }
+                    if k + 1 < n {
+                        tst += h[(k + 1, k)].abs();
+                    }
+                }
+                if hkk1 <= ulp * tst {
+                    let hk1k = h[(k - 1, k)].abs();
+                    let ab = hkk1.max(hk1k);
+                    let ba = hkk1.min(hk1k);
+                    let diff = (h[(k - 1, k - 1)] - h[(k, k)]).abs();
+                    let aa = h[(k, k)].abs().max(diff);
+                    let bb = h[(k, k)].abs().min(diff);
+                    let s = aa + ab;
+                    if ba * (ab / s) <= smlnum.max(ulp * (bb * (aa / s))) {
+                        break;
+                    }
+                }
+                k -= 1;
+            }
+            l = k;
+            if l > 0 {
+                h[(l, l - 1)] = 0.0;
+            }
+            if l + 1 >= i {
+                converged = true;
+                break;
+            }
+            kdefl += 1;
+            if !want_t {
+                i1 = l;
+                i2 = i;
+            }
+            let (mut h11, mut h12, mut h21, mut h22);
+            if kdefl % (2 * KEXSH) == 0 {
+                let s = h[(i, i - 1)].abs() + h[(i - 1, i - 2)].abs();
+                h11 = DAT1 * s + h[(i, i)];
+                h12 = DAT2 * s;
+                h21 = s;
+                h22 = h11;
+            } else if kdefl % KEXSH == 0 {
+                let s = h[(l + 1, l)].abs() + h[(l + 2, l + 1)].abs();
+                h11 = DAT1 * s + h[(l, l)];
+                h12 = DAT2 * s;
+                h21 = s;
+                h22 = h11;
+            } else {
+                h11 = h[(i - 1, i - 1)];
+                h21 = h[(i, i - 1)];
+                h12 = h[(i - 1, i)];
+                h22 = h[(i, i)];
+            }
+            let s = h11.abs() + h12.abs() + h21.abs() + h22.abs();
+            let (rt1r, rt1i, rt2r, rt2i);
+            if s == 0.0 {
+                rt1r = 0.0;
+                rt1i = 0.0;
+                rt2r = 0.0;
+                rt2i = 0.0;
+            } else {
+                h11 /= s;
+                h21 /= s;
+                h12 /= s;
+                h22 /= s;
+                let tr = 0.5 * (h11 + h22);
+                let det = (h11 - tr) * (h22 - tr) - h12 * h21;
+                let rtdisc = libm::sqrt(det.abs());
+                if det >= 0.0 {
+                    rt1r = tr * s;
+                    rt2r = rt1r;
+                    rt1i = rtdisc * s;
+                    rt2i = -rt1i;
+                } else {
+                    let (a1, a2) = (tr + rtdisc, tr - rtdisc);
+                    let pick = if (a1 - h22).abs() <= (a2 - h22).abs() { a1 } else { a2 };
+                    rt1r = pick * s;
+                    rt2r = rt1r;
+                    rt1i = 0.0;
+                    rt2i = 0.0;
+                }
+            }
+            // Look for two consecutive small subdiagonal elements.
+            let mut v = [0.0f64; 3];
+            let mut m = i - 2;
+            loop {
+                let h21s0 = h[(m + 1, m)];
+                let s = (h[(m, m)] - rt2r).abs() + rt2i.abs() + h21s0.abs();
+                let h21s = h21s0 / s;
+                v[0] = h21s * h[(m, m + 1)] + (h[(m, m)] - rt1r) * ((h[(m, m)] - rt2r) / s) - rt1i * (rt2i / s);
+                v[1] = h21s * (h[(m, m)] + h[(m + 1, m + 1)] - rt1r - rt2r);
+                v[2] = h21s * h[(m + 2, m + 1)];
+                let s = v[0].abs() + v[1].abs() + v[2].abs();
+                v[0] /= s;
+                v[1] /= s;
+                v[2] /= s;
+                if m == l {
+                    break;
+                }
+                let h00 = h[(m, m - 1)].abs() * (v[1].abs() + v[2].abs());
+                let h11m = v[0].abs() * (h[(m - 1, m - 1)].abs() + h[(m, m)].abs() + h[(m + 1, m + 1)].abs());
+                if h00 <= ulp * h11m {
+                    break;
+                }
+                m -= 1;
+            }
+            // The double-shift QR sweep.
+            for k in m..i {
+                let nr = 3.min(i - k + 1);
+                if k > m {
+                    v[0] = h[(k, k - 1)];
+                    v[1] = h[(k + 1, k - 1)];
+                    if nr == 3 {
+                        v[2] = h[(k + 2, k - 1)];
+                    }
+                }
+                let mut alpha = v[0];
+                let (tail, _) = v.split_at_mut(nr);
+                let t1 = larfg(&mut alpha, &mut tail[1..]);
+                v[0] = alpha;
+                if k > m {
+                    h[(k, k - 1)] = v[0];
+                    h[(k + 1, k - 1)] = 0.0;
+                    if k + 1 < i {
+                        h[(k + 2, k - 1)] = 0.0;
+                    }
+                } else if m > l {
+                    h[(k, k - 1)] *= 1.0 - t1;
+                }
+                let v2 = v[1];
+                let t2 = t1 * v2;
+                if nr == 3 {
+                    let v3 = v[2];
+                    let t3 = t1 * v3;
+                    for j in k..=i2 {
+                        let sum = h[(k, j)] + v2 * h[(k + 1, j)] + v3 * h[(k + 2, j)];
+                        h[(k, j)] -= sum * t1;
+                        h[(k + 1, j)] -= sum * t2;
+                        h[(k + 2, j)] -= sum * t3;
+                    }
+                    for j in i1..=(k + 3).min(i) {
+                        let sum = h[(j, k)] + v2 * h[(j, k + 1)] + v3 * h[(j, k + 2)];
+                        h[(j, k)] -= sum * t1;
+                        h[(j, k + 1)] -= sum * t2;
+                        h[(j, k + 2)] -= sum * t3;
+                    }
+                    if let Some(z) = z.as_deref_mut() {
+                        for j in 0..n {
+                            let sum = z[(j, k)] + v2 * z[(j, k + 1)] + v3 * z[(j, k + 2)];
+                            z[(j, k)] -= sum * t1;
+                            z[(j, k + 1)] -= sum * t2;
+                            z[(j, k + 2)] -= sum * t3;
+                        }
+                    }
+                } else if nr == 2 {
+                    for j in k..=i2 {
+                        let sum = h[(k, j)] + v2 * h[(k + 1, j)];
+                        h[(k, j)] -= sum * t1;
+                        h[(k + 1, j)] -= sum * t2;
+                    }
+                    for j in i1..=i {
+                        let sum = h[(j, k)] + v2 * h[(j, k + 1)];
+                        h[(j, k)] -= sum * t1;
+                        h[(j, k + 1)] -= sum * t2;
+                    }
+                    if let Some(z) = z.as_deref_mut() {
+                        for j in 0..n {
+                            let sum = z[(j, k)] + v2 * z[(j, k + 1)];
+                            z[(j, k)] -= sum * t1;
+                            z[(j, k + 1)] -= sum * t2;
+                        }
+                    }
+                }
+            }
+            *sweeps += 1;
+        }
+        if !converged {
+            return Err(());
+        }
+        if l + 1 == i {
+            // A 2×2 block has split off: standardize it.
+            let r = lanv2(h[(i - 1, i - 1)], h[(i - 1, i)], h[(i, i - 1)], h[(i, i)]);
+            h[(i - 1, i - 1)] = r.a;
+            h[(i - 1, i)] = r.b;
+            h[(i, i - 1)] = r.c;
+            h[(i, i)] = r.d;
+            if want_t {
+                if i2 > i {
+                    rot_rows(h, i - 1, i, i + 1, i2 + 1, r.cs, r.sn);
+                }
+                rot_cols(h, i - 1, i, i1, i - 1, r.cs, r.sn);
+            }
+            if let Some(z) = z.as_deref_mut() {
+                rot_cols(z, i - 1, i, 0, n, r.cs, r.sn);
+            }
+        }
+        kdefl = 0;
+        if l == 0 {
+            return Ok(());
+        }
+        i = l - 1;
+        if i == 0 {
+            return Ok(());
+        }
+    }
+}
+
+/// Sylvester solve for the swap (LAPACK dlasy2 with isgn = −1, no transposes):
+/// TL X − X TR = B with TL n1×n1 at (j1, j1), TR n2×n2 at (j1+n1, j1+n1) and B the n1×n2 block
+/// between them, all read from the local copy `d` (4×4, ld 4). Returns X (row-major 2×2).
+fn sylvester_swap(d: &[[f64; 4]; 4], n1: usize, n2: usize) -> [[f64; 2]; 2] {
+    let dim = n1 * n2;
+    let mut k = [[0.0f64; 4]; 4];
+    let mut rhs = [0.0f64; 4];
+    let mut big = 0.0f64;
+    // Unknown x_(i, j) has index i + j n1; row (i, j) of the system is
+    // Σ_p TL[i,p] x_(p,j) − Σ_q x_(i,q) TR[q,j] = B[i,j].
+    for j in 0..n2 {
+        for i in 0..n1 {
+            let row = i + j * n1;
+            for p in 0..n1 {
+                k[row][p + j * n1] += d[i][p];
+            }
+            for q in 0..n2 {
+                k[row][i + q * n1] -= d[n1 + q][n1 + j];
+            }
+            rhs[row] = d[i][n1 + j];
+        }
+    }
+    for row in k.iter().take(dim) {
+        for v in row.iter().take(dim) {
+            big = big.max(v.abs());
+        }
+    }
+    let smin = (EPS * big).max(SAFMIN / EPS);
+    let (x, _) = super::dense::solve_small(dim, k, rhs, smin);
+    let mut out = [[0.0; 2]; 2];
+    for j in 0..n2 {
+        for i in 0..n1 {
+            out[i][j] = x[i + j * n1];
+        }
+    }
+    out
+}
+
+/// H = I − τ v vᵀ (v of length 3) applied from the left to rows r0..r0+3, columns c0..c1.
+fn reflect_left(t: &mut MatMut<'_>, v: &[f64; 3], tau: f64, r0: usize, c0: usize, c1: usize) {
+    for j in c0..c1 {
+        let s = tau * (v[0] * t[(r0, j)] + v[1] * t[(r0 + 1, j)] + v[2] * t[(r0 + 2, j)]);
+        t[(r0, j)] -= s * v[0];
+        t[(r0 + 1, j)] -= s * v[1];
+        t[(r0 + 2, j)] -= s * v[2];
+    }
+}
+
+/// H = I − τ v vᵀ applied from the right to rows r0..r1, columns c0..c0+3.
+fn reflect_right(t: &mut MatMut<'_>, v: &[f64; 3], tau: f64, r0: usize, r1: usize, c0: usize) {
+    for i in r0..r1 {
+        let s = tau * (v[0] * t[(i, c0)] + v[1] * t[(i, c0 + 1)] + v[2] * t[(i, c0 + 2)]);
+        t[(i, c0)] -= s * v[0];
+        t[(i, c0 + 1)] -= s * v[1];
+        t[(i, c0 + 2)] -= s * v[2];
+    }
+}
+
+/// The same two operations on the local 4×4 array (row-major).
+fn local_left(d: &mut [[f64; 4]; 4], v: &[f64; 3], tau: f64, r0: usize, ncols: usize) {
+    for j in 0..ncols {
+        let s = tau * (v[0] * d[r0][j] + v[1] * d[r0 + 1][j] + v[2] * d[r0 + 2][j]);
+        d[r0][j] -= s * v[0];
+        d[r0 + 1][j] -= s * v[1];
+        d[r0 + 2][j] -= s * v[2];
+    }
+}
+
+fn local_right(d: &mut [[f64; 4]; 4], v: &[f64; 3], tau: f64, nrows: usize, c0: usize) {
+    for row in d.iter_mut().take(nrows) {
+        let s = tau * (v[0] * row[c0] + v[1] * row[c0 + 1] + v[2] * row[c0 + 2]);
+        row[c0] -= s * v[0];
+        row[c0 + 1] -= s * v[1];
+        row[c0 + 2] -= s * v[2];
+    }
+}
+
+/// Standardizes the 2×2 block at (j, j) of `t` and applies the rotation to the rest of `t`
+/// and to `z`.
+fn standardize(n: usize, t: &mut MatMut<'_>, z: &mut MatMut<'_>, j: usize) {
+    let r = lanv2(t[(j, j)], t[(j, j + 1)], t[(j + 1, j)], t[(j + 1, j + 1)]);
+    t[(j, j)] = r.a;
+    t[(j, j + 1)] = r.b;
+    t[(j + 1, j)] = r.c;
+    t[(j + 1, j + 1)] = r.d;
+    if j + 2 < n {
+        rot_rows(t, j, j + 1, j + 2, n, r.cs, r.sn);
+    }
+    rot_cols(t, j, j + 1, 0, j, r.cs, r.sn);
+    rot_cols(z, j, j + 1, 0, n, r.cs, r.sn);
+}
+
+/// Swaps the adjacent diagonal blocks T11 (n1×n1 at j1) and T22 (n2×n2 at j1+n1) of the
+/// quasi-triangular `t` by an orthogonal similarity, accumulated into `z` (LAPACK dlaexc).
+/// `Err(())` if the swap is rejected by the stability test (t and z are then unchanged).
+pub(crate) fn swap_blocks(n: usize, t: &mut MatMut<'_>, z: &mut MatMut<'_>, j1: usize, n1: usize, n2: usize) -> Result<(), ()> {
+    if n1 == 0 || n2 == 0 || j1 + n1 >= n {
+        return Ok(());
+    }
+    let (j2, j3, j4) = (j1 + 1, j1 + 2, j1 + 3);
+    if n1 == 1 && n2 == 1 {
+        let t11 = t[(j1, j1)];
+        let t22 = t[(j2, j2)];
+        let f = t[(j1, j2)];
+        let g = t22 - t11;
+        let r = libm::hypot(f, g);
+        let (cs, sn) = if g == 0.0 { (1.0, 0.0) } else if f == 0.0 { (0.0, 1.0) } else { (f / r, g / r) };
+        if j3 < n {
+            rot_rows(t, j1, j2, j3, n, cs, sn);
+        }
+        rot_cols(t, j1, j2, 0, j1, cs, sn);
+        t[(j1, j1)] = t22;
+        t[(j2, j2)] = t11;
+        rot_cols(z, j1, j2, 0, n, cs, sn);
+        return Ok(());
+    }
+    let nd = n1 + n2;
+    let mut d = [[0.0f64; 4]; 4];
+    let mut dnorm = 0.0f64;
+    for (r, row) in d.iter_mut().enumerate().take(nd) {
+        for (c, v) in row.iter_mut().enumerate().take(nd) {
+            *v = t[(j1 + r, j1 + c)];
+            dnorm = dnorm.max(v.abs());
+        }
+    }
+    let thresh = (10.0 * EPS * dnorm).max(SAFMIN / EPS);
+    let x = sylvester_swap(&d, n1, n2);
+    let scale = 1.0;
+    match (n1, n2) {
+        (1, 2) => {
+            let mut u = [scale, x[0][0], x[0][1]];
+            let mut alpha = u[2];
+            let tau = larfg(&mut alpha, &mut u[..2]);
+            let u = [u[0], u[1], 1.0];
+            let t11 = t[(j1, j1)];
+            local_left(&mut d, &u, tau, 0, 3);
+            local_right(&mut d, &u, tau, 3, 0);
+            if d[2][0].abs().max(d[2][1].abs()).max((d[2][2] - t11).abs()) > thresh {
+                return Err(());
+            }
+            reflect_left(t, &u, tau, j1, j1, n);
+            reflect_right(t, &u, tau, 0, j2 + 1, j1);
+            t[(j3, j1)] = 0.0;
+            t[(j3, j2)] = 0.0;
+            t[(j3, j3)] = t11;
+            reflect_right(z, &u, tau, 0, n, j1);
+        }
+        (2, 1) => {
+            let mut u = [-x[0][0], -x[1][0], scale];
+            let mut alpha = u[0];
+            let tau = larfg(&mut alpha, &mut u[1..]);
+            let u = [1.0, u[1], u[2]];
+            let t33 = t[(j3, j3)];
+            local_left(&mut d, &u, tau, 0, 3);
+            local_right(&mut d, &u, tau, 3, 0);
+            if d[1][0].abs().max(d[2][0].abs()).max((d[0][0] - t33).abs()) > thresh {
+                return Err(());
+            }
+            reflect_right(t, &u, tau, 0, j3 + 1, j1);
+            reflect_left(t, &u, tau, j1, j2, n);
+            t[(j1, j1)] = t33;
+            t[(j2, j1)] = 0.0;
+            t[(j3, j1)] = 0.0;
+            reflect_right(z, &u, tau, 0, n, j1);
+        }
+        _ => {
+            let mut u1 = [-x[0][0], -x[1][0], scale];
+            let mut alpha = u1[0];
+            let tau1 = larfg(&mut alpha, &mut u1[1..]);
+            let u1 = [1.0, u1[1], u1[2]];
+            let temp = -tau1 * (x[0][1] + u1[1] * x[1][1]);
+            let mut u2 = [-temp * u1[1] - x[1][1], -temp * u1[2], scale];
+            let mut alpha2 = u2[0];
+            let tau2 = larfg(&mut alpha2, &mut u2[1..]);
+            let u2 = [1.0, u2[1], u2[2]];
+            local_left(&mut d, &u1, tau1, 0, 4);
+            local_right(&mut d, &u1, tau1, 4, 0);
+            local_left(&mut d, &u2, tau2, 1, 4);
+            local_right(&mut d, &u2, tau2, 4, 1);
+            if d[2][0].abs().max(d[2][1].abs()).max(d[3][0].abs()).max(d[3][1].abs()) > thresh {
+                return Err(());
+            }
+            reflect_left(t, &u1, tau1, j1, j1, n);
+            reflect_right(t, &u1, tau1, 0, j4 + 1, j1);
+            reflect_left(t, &u2, tau2, j2, j1, n);
+            reflect_right(t, &u2, tau2, 0, j4 + 1, j2);
+            t[(j3, j1)] = 0.0;
+            t[(j3, j2)] = 0.0;
+            t[(j4, j1)] = 0.0;
+            t[(j4, j2)] = 0.0;
+            reflect_right(z, &u1, tau1, 0, n, j1);
+            reflect_right(z, &u2, tau2, 0, n, j2);
+        }
+    }
+    if n2 == 2 {
+        standardize(n, t, z, j1);
+    }
+    if n1 == 2 {
+        standardize(n, t, z, j1 + n2);
+    }
+    Ok(())
+}
+
+/// Size (1 or 2) of the diagonal block that starts at row `k` of the quasi-triangular `t`.
+#[inline]
+fn block_size(n: usize, t: MatRef<'_>, k: usize) -> usize {
+    if k + 1 < n && t[(k + 1, k)] != 0.0 {
+        2
+    } else {
+        1
+    }
+}
+
+/// Moves the block starting at row `ifst` up to start at row `ilst` < `ifst` (LAPACK dtrexc,
+/// the upward case). Every block in between is swapped past it; `Err(())` on a rejected swap.
+pub(crate) fn move_block_up(n: usize, t: &mut MatMut<'_>, z: &mut MatMut<'_>, ifst: usize, ilst: usize) -> Result<(), ()> {
+    let mut nbf = block_size(n, t.rb(), ifst);
+    let mut here = ifst;
+    while here > ilst {
+        let mut nbnext = if here >= 2 && t[(here - 1, here - 2)] != 0.0 { 2 } else { 1 };
+        if nbf == 1 || nbf == 2 {
+            swap_blocks(n, t, z, here - nbnext, nbnext, nbf)?;
+            here -= nbnext;
+            if nbf == 2 && t[(here + 1, here)] == 0.0 {
+                nbf = 3;
+            }
+        } else {
+            // The moving 2×2 block has split into two 1×1 blocks: move them one by one.
+            swap_blocks(n, t, z, here - nbnext, nbnext, 1)?;
+            if nbnext == 1 {
+                swap_blocks(n, t, z, here, 1, 1)?;
+                here -= 1;
+            } else {
+                if t[(here, here - 1)] == 0.0 {
+                    nbnext = 1;
+                }
+                if nbnext == 2 {
+                    swap_blocks(n, t, z, here - 1, 2, 1)?;
+                } else {
+                    swap_blocks(n, t, z, here, 1, 1)?;
+                    swap_blocks(n, t, z, here - 1, 1, 1)?;
+                }
+                here -= 2;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Reorders the real Schur form so that the eigenvalues with Re λ < 0 come first (LAPACK
+/// dtrsen's reordering loop with `select` = "diagonal entry < 0"). Returns the number of
+/// swapped-in eigenvalues; `Err(())` on a rejected swap.
+pub(crate) fn reorder_stable(n: usize, t: &mut MatMut<'_>, z: &mut MatMut<'_>) -> Result<usize, ()> {
+    let mut ks = 0usize;
+    let mut k = 0usize;
+    while k < n {
+        let nb = block_size(n, t.rb(), k);
+        if t[(k, k)] < 0.0 {
+            if k != ks {
+                move_block_up(n, t, z, k, ks)?;
+            }
+            ks += nb;
+        }
+        k += nb;
+    }
+    Ok(ks)
+}
+
+/// Diagonal balancing of the 2m×2m Hamiltonian `h` that keeps it Hamiltonian: the LAPACK
+/// dgebal scaling loop (no permutations, radix 2, 2-norms, factor 0.95) gives D = diag(d) with
+/// D⁻¹ H D balanced, and the symplectic scaling is e_i = 2^round((log2 d_i − log2 d_{m+i})/2),
+/// D_s = diag(E, E⁻¹). Writes e into `e[..m]`; `d` is workspace of length ≥ 2m. The caller
+/// applies D_s⁻¹ H D_s by scaling the data: A' = E⁻¹AE, S' = E⁻¹SE⁻¹, Q' = EQE, whose solution
+/// is P' = EPE.
+pub(crate) fn balance_symplectic(m: usize, h: MatRef<'_>, d: &mut [f64], e: &mut [f64]) {
+    const FACTOR: f64 = 0.95;
+    let nn = 2 * m;
+    for v in d.iter_mut().take(nn) {
+        *v = 1.0;
+    }
+    for _sweep in 0..100 {
+        let mut noconv = false;
+        for i in 0..nn {
+            let (mut c, mut r) = (0.0, 0.0);
+            for k in 0..nn {
+                if k != i {
+                    let hc = h[(k, i)] * (d[i] / d[k]);
+                    let hr = h[(i, k)] * (d[k] / d[i]);
+                    c += hc * hc;
+                    r += hr * hr;
+                }
+            }
+            let (mut c, mut r) = (libm::sqrt(c), libm::sqrt(r));
+            if c == 0.0 || r == 0.0 || !(c + r).is_finite() {
+                continue;
+            }
+            let s = c + r;
+            let mut f = 1.0;
+            let mut g = r / 2.0;
+            let mut guard = 0;
+            while c < g && guard < 500 {
+                f *= 2.0;
+                c *= 2.0;
+                r /= 2.0;
+                g /= 2.0;
+                guard += 1;
+            }
+            g = c / 2.0;
+            while g >= r && guard < 1000 {
+                f /= 2.0;
+                c /= 2.0;
+                g /= 2.0;
+                r *= 2.0;
+                guard += 1;
+            }
+            if c + r >= FACTOR * s {
+                continue;
+            }
+            d[i] *= f;
+            noconv = true;
+        }
+        if !noconv {
+            break;
+        }
+    }
+    for i in 0..m {
+        let lg = 0.5 * (libm::log2(d[i]) - libm::log2(d[m + i]));
+        e[i] = libm::exp2(libm::round(lg));
+    }
+}

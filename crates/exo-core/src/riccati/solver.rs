@@ -1,0 +1,321 @@
+//! The solver engine over runtime-order column-major slices: one implementation behind the
+//! fixed-size ([`super::solve`]) and the fixed-capacity dynamic ([`super::solve_dyn`]) entries.
+
+use super::dense::{self, MatMut, MatRef};
+use super::lyapunov::LyapunovWork;
+use super::newton::{self, Counters, Equation, NewtonWork, ResidualWork};
+use super::schur;
+use super::{RiccatiError, RiccatiReport, RiccatiSettings, SolvePath, Stage, Unstable};
+
+/// Length of the matrix workspace for order n: the Hamiltonian and its Schur vectors.
+pub(crate) const fn matrix_work_len(n: usize) -> usize {
+    8 * n * n
+}
+
+/// Length of the vector workspace for order n.
+pub(crate) const fn vector_work_len(n: usize) -> usize {
+    4 * n
+}
+
+/// Eight n×n scratch blocks carved from the matrix workspace (after the Schur phase).
+struct Blocks<'a> {
+    b: [MatMut<'a>; 8],
+}
+
+fn blocks(n: usize, work: &mut [f64]) -> Option<Blocks<'_>> {
+    let n2 = n * n;
+    let mut it = work.chunks_exact_mut(n2);
+    let mut next = || it.next().map(|c| MatMut::new(c, n));
+    Some(Blocks { b: [next()?, next()?, next()?, next()?, next()?, next()?, next()?, next()?] })
+}
+
+/// The inputs of one solve, already checked for size.
+pub(crate) struct Inputs<'a> {
+    pub n: usize,
+    pub a: MatRef<'a>,
+    pub s: MatRef<'a>,
+    pub q: MatRef<'a>,
+    pub warm: Option<MatRef<'a>>,
+}
+
+/// Solves AᵀP + PA + Q − PSP = 0 into `p` (n×n, ld n). `work` ≥ 8n², `vwork` ≥ 4n.
+pub(crate) fn solve(
+    inputs: &Inputs<'_>,
+    p: &mut MatMut<'_>,
+    work: &mut [f64],
+    vwork: &mut [f64],
+    settings: &RiccatiSettings,
+) -> Result<RiccatiReport, RiccatiError> {
+    settings.validate()?;
+    let n = inputs.n;
+    if n == 0 || work.len() < matrix_work_len(n) || vwork.len() < vector_work_len(n) {
+        return Err(RiccatiError::InvalidArgument { what: "workspace too small for the order" });
+    }
+    if !(dense::all_finite(n, n, inputs.a) && dense::all_finite(n, n, inputs.s) && dense::all_finite(n, n, inputs.q)) {
+        return Err(RiccatiError::NonFiniteInput);
+    }
+    let eq = Equation::new(n, inputs.a, inputs.s, inputs.q);
+    let mut counters = Counters::default();
+    if let Some(p0) = inputs.warm {
+        if dense::all_finite(n, n, p0) {
+            dense::copy(n, n, p0, p);
+            dense::symmetrize(n, p);
+            match warm(&eq, p, work, vwork, settings, &mut counters) {
+                Ok(Some(report)) => return Ok(report),
+                Ok(None) => {}
+                Err(e) => return Err(e),
+            }
+        }
+        return cold(&eq, p, work, vwork, settings, counters, true);
+    }
+    cold(&eq, p, work, vwork, settings, counters, false)
+}
+
+/// max Re λ(F) of the n×n `f`, by the eigenvalue-only QR iteration in `t`.
+fn max_real_eigenvalue(n: usize, f: MatRef<'_>, t: &mut MatMut<'_>, counters: &mut Counters) -> Result<f64, RiccatiError> {
+    dense::copy(n, n, f, t);
+    schur::hessenberg(n, t, None);
+    schur::hqr(n, t, None, false, &mut counters.sweeps)
+        .map_err(|()| RiccatiError::NoConvergence { stage: Stage::ClosedLoopQr })?;
+    let mut m = f64::NEG_INFINITY;
+    for i in 0..n {
+        m = m.max(t[(i, i)]);
+    }
+    Ok(m)
+}
+
+/// (λ_min, λ_max) of the symmetric `p`.
+fn eigen_range(n: usize, p: MatRef<'_>, t: &mut MatMut<'_>, vwork: &mut [f64]) -> Result<(f64, f64), RiccatiError> {
+    dense::copy(n, n, p, t);
+    let (d, rest) = vwork.split_at_mut(n);
+    dense::symmetric_eigenvalues(n, t, d, rest).map_err(|()| RiccatiError::NoConvergence { stage: Stage::SymmetricEigen })?;
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in d.iter() {
+        lo = lo.min(*v);
+        hi = hi.max(*v);
+    }
+    Ok((lo, hi))
+}
+
+/// Whether (λ_min, λ_max) passes the positive-definiteness test of the settings.
+fn positive_definite(settings: &RiccatiSettings, lo: f64, hi: f64) -> bool {
+    lo > settings.pd_rtol * hi.abs() && lo > 0.0
+}
+
+/// The warm path: Newton from the given P. `Ok(None)` means "fall back to Schur".
+fn warm(
+    eq: &Equation<'_>,
+    p: &mut MatMut<'_>,
+    work: &mut [f64],
+    vwork: &mut [f64],
+    settings: &RiccatiSettings,
+    counters: &mut Counters,
+) -> Result<Option<RiccatiReport>, RiccatiError> {
+    let n = eq.n;
+    let Some(Blocks { b: [sp, ac, r, delta, t, u, w, spare] }) = blocks(n, work) else {
+        return Err(RiccatiError::InvalidArgument { what: "workspace too small for the order" });
+    };
+    let mut spare = spare;
+    let mut nw = NewtonWork { res: ResidualWork { sp, ac, r }, delta, lyap: LyapunovWork { t, u, w } };
+    let Ok(residual) = newton::iterate(eq, p, settings.max_newton_steps, settings.warm_tol, &mut nw, counters) else {
+        return Ok(None);
+    };
+    let Ok(max_real) = max_real_eigenvalue(n, nw.res.ac.rb(), &mut spare, counters) else {
+        return Ok(None);
+    };
+    if !(max_real < 0.0) {
+        return Ok(None);
+    }
+    let Ok((lo, hi)) = eigen_range(n, p.rb(), &mut spare, vwork) else {
+        return Ok(None);
+    };
+    if settings.require_positive_definite && !positive_definite(settings, lo, hi) {
+        return Ok(None);
+    }
+    Ok(Some(RiccatiReport {
+        residual,
+        min_eig_p: lo,
+        max_eig_p: hi,
+        max_real_closed_loop: max_real,
+        qr_sweeps: counters.sweeps,
+        newton_steps: counters.newton_steps,
+        path: SolvePath::Warm,
+        rcond: f64::NAN,
+        imaginary_axis_distance: f64::NAN,
+    }))
+}
+
+/// The ordered Schur method (Laub 1979), then the optional Newton refinement and the checks.
+fn cold(
+    eq: &Equation<'_>,
+    p: &mut MatMut<'_>,
+    work: &mut [f64],
+    vwork: &mut [f64],
+    settings: &RiccatiSettings,
+    mut counters: Counters,
+    after_warm: bool,
+) -> Result<RiccatiReport, RiccatiError> {
+    let n = eq.n;
+    let nn = 2 * n;
+    let (hbuf, zbuf) = work.split_at_mut(4 * n * n);
+    let (e, vrest) = vwork.split_at_mut(n);
+    let (a, s, q) = (eq.a, eq.s, eq.q);
+
+    // The Hamiltonian, optionally balanced by D = diag(E, E⁻¹).
+    for v in e.iter_mut() {
+        *v = 1.0;
+    }
+    {
+        let mut h = MatMut::new(hbuf, nn);
+        build_hamiltonian(n, a, s, q, e, &mut h);
+        if settings.balance {
+            schur::balance_symplectic(n, h.rb(), vrest, e);
+            build_hamiltonian(n, a, s, q, e, &mut h);
+        }
+    }
+    let mut h = MatMut::new(hbuf, nn);
+    let mut z = MatMut::new(zbuf, nn);
+    let hnorm = dense::frobenius(nn, nn, h.rb());
+    schur::hessenberg(nn, &mut h, Some(&mut z));
+    schur::hqr(nn, &mut h, Some(&mut z), true, &mut counters.sweeps)
+        .map_err(|()| RiccatiError::NoConvergence { stage: Stage::HamiltonianQr })?;
+
+    // The spectrum: exactly n eigenvalues in Re < 0, none within the tolerance of the axis.
+    let tolerance = settings.imaginary_axis_tol * hnorm;
+    let (mut stable, mut min_abs_real) = (0usize, f64::INFINITY);
+    for i in 0..nn {
+        let re = h[(i, i)];
+        if re < 0.0 {
+            stable += 1;
+        }
+        min_abs_real = min_abs_real.min(re.abs());
+    }
+    let unstable = |cause| RiccatiError::NoStabilizingSolution { cause, stable, order: n, min_abs_real, tolerance };
+    if !(min_abs_real > tolerance) {
+        return Err(unstable(Unstable::NearImaginaryAxis));
+    }
+    if stable != n {
+        return Err(unstable(Unstable::EigenvalueCount));
+    }
+    match schur::reorder_stable(nn, &mut h, &mut z) {
+        Ok(k) if k == n => {}
+        _ => return Err(unstable(Unstable::SwapRejected)),
+    }
+    for i in 0..nn {
+        if (i < n) != (h[(i, i)] < 0.0) {
+            return Err(unstable(Unstable::SwapRejected));
+        }
+    }
+    let imaginary_axis_distance = min_abs_real / hnorm.max(f64::MIN_POSITIVE);
+
+    // P' = U21 U11⁻¹: solve U11ᵀ [P'ᵀ, W] = [U21ᵀ, I], so W = U11⁻ᵀ and ‖U11⁻¹‖₁ = ‖W‖_∞.
+    let rcond;
+    {
+        let (lu_buf, rhs_buf) = hbuf.split_at_mut(n * n);
+        let mut lu = MatMut::new(lu_buf, n);
+        let mut rhs = MatMut::new(rhs_buf, n);
+        for j in 0..n {
+            for i in 0..n {
+                lu[(i, j)] = z[(j, i)];
+                rhs[(i, j)] = z[(n + j, i)];
+                rhs[(i, n + j)] = if i == j { 1.0 } else { 0.0 };
+            }
+        }
+        let norm_u11 = dense::norm_inf(n, n, lu.rb());
+        if dense::gauss_solve(n, &mut lu, &mut rhs, 2 * n).is_err() {
+            return Err(RiccatiError::IllConditioned { rcond: 0.0, residual: f64::NAN });
+        }
+        let mut norm_inv = 0.0f64;
+        for i in 0..n {
+            let mut sum = 0.0;
+            for j in 0..n {
+                sum += rhs[(i, n + j)].abs();
+            }
+            norm_inv = norm_inv.max(sum);
+        }
+        rcond = 1.0 / (norm_u11 * norm_inv);
+        if !(rcond >= settings.min_rcond) {
+            return Err(RiccatiError::IllConditioned { rcond: if rcond.is_finite() { rcond } else { 0.0 }, residual: f64::NAN });
+        }
+        // P = E⁻¹ P' E⁻¹ with P' = (rhs[:, :n])ᵀ.
+        for j in 0..n {
+            for i in 0..n {
+                p[(i, j)] = rhs[(j, i)] / (e[i] * e[j]);
+            }
+        }
+    }
+    dense::symmetrize(n, p);
+    if !dense::all_finite(n, n, p.rb()) {
+        return Err(RiccatiError::IllConditioned { rcond, residual: f64::NAN });
+    }
+
+    let Some(Blocks { b: [sp, ac, r, delta, t, u, w, spare] }) = blocks(n, work) else {
+        return Err(RiccatiError::InvalidArgument { what: "workspace too small for the order" });
+    };
+    let mut spare = spare;
+    let mut nw = NewtonWork { res: ResidualWork { sp, ac, r }, delta, lyap: LyapunovWork { t, u, w } };
+    let mut residual = newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t);
+    let mut refined = false;
+    if settings.refine && residual > 0.0 {
+        // Keep the Schur P in `spare` in case the step does not help.
+        dense::copy(n, n, p.rb(), &mut spare);
+        if newton::step(n, p, &mut nw, &mut counters).is_ok() {
+            let new_residual = newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t);
+            if new_residual < residual {
+                residual = new_residual;
+                refined = true;
+            }
+        }
+        if !refined {
+            dense::copy(n, n, spare.rb(), p);
+            residual = newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t);
+        }
+    }
+    let max_real = max_real_eigenvalue(n, nw.res.ac.rb(), &mut spare, &mut counters)?;
+    let (lo, hi) = eigen_range(n, p.rb(), &mut spare, vrest)?;
+    if !(residual <= settings.max_residual) {
+        return Err(RiccatiError::IllConditioned { rcond, residual });
+    }
+    if !(max_real < 0.0) {
+        return Err(RiccatiError::NoStabilizingSolution {
+            cause: Unstable::ClosedLoopNotHurwitz,
+            stable,
+            order: n,
+            min_abs_real,
+            tolerance,
+        });
+    }
+    if settings.require_positive_definite && !positive_definite(settings, lo, hi) {
+        return Err(RiccatiError::NotPositiveDefinite { min_eig: lo, max_eig: hi });
+    }
+    let path = match (after_warm, refined) {
+        (false, false) => SolvePath::Schur,
+        (false, true) => SolvePath::SchurRefined,
+        (true, false) => SolvePath::WarmFallbackToSchur,
+        (true, true) => SolvePath::WarmFallbackToSchurRefined,
+    };
+    Ok(RiccatiReport {
+        residual,
+        min_eig_p: lo,
+        max_eig_p: hi,
+        max_real_closed_loop: max_real,
+        qr_sweeps: counters.sweeps,
+        newton_steps: counters.newton_steps,
+        path,
+        rcond,
+        imaginary_axis_distance,
+    })
+}
+
+/// H = [[A', −S'], [−Q', −A'ᵀ]] with A' = E⁻¹AE, S' = E⁻¹SE⁻¹, Q' = EQE (E = diag(e)).
+fn build_hamiltonian(n: usize, a: MatRef<'_>, s: MatRef<'_>, q: MatRef<'_>, e: &[f64], h: &mut MatMut<'_>) {
+    for j in 0..n {
+        for i in 0..n {
+            let (ei, ej) = (e[i], e[j]);
+            h[(i, j)] = a[(i, j)] * (ej / ei);
+            h[(i, n + j)] = -s[(i, j)] / (ei * ej);
+            h[(n + i, j)] = -q[(i, j)] * (ei * ej);
+            h[(n + i, n + j)] = -a[(j, i)] * (ei / ej);
+        }
+    }
+}

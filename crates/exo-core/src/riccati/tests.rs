@@ -1,0 +1,487 @@
+//! Unit tests of the Riccati kernels and solver.
+
+use nalgebra::{Complex, SMatrix};
+
+use super::dense::{MatMut, MatRef};
+use super::*;
+use crate::types::{Mat4, Vec2, Vec4};
+use crate::{ExoParams, Exoskeleton};
+
+/// Deterministic pseudo-random numbers in [−1, 1).
+struct Lcg(u64);
+
+impl Lcg {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+
+    fn matrix<const R: usize, const C: usize>(&mut self, scale: f64) -> SMatrix<f64, R, C> {
+        SMatrix::from_fn(|_, _| scale * self.next())
+    }
+
+    fn symmetric<const N: usize>(&mut self, scale: f64) -> SMatrix<f64, N, N> {
+        let m: SMatrix<f64, N, N> = self.matrix(scale);
+        (m + m.transpose()) * 0.5
+    }
+}
+
+fn ok<T, E: core::fmt::Debug>(r: Result<T, E>) -> T {
+    match r {
+        Ok(v) => v,
+        Err(e) => unreachable!("unexpected error {e:?}"),
+    }
+}
+
+/// Schur form of `h` (n = the const size): returns (T, Z, sweeps).
+fn schur_of<const M: usize>(h: &SMatrix<f64, M, M>) -> (SMatrix<f64, M, M>, SMatrix<f64, M, M>) {
+    let mut t = *h;
+    let mut z = SMatrix::<f64, M, M>::zeros();
+    {
+        let mut tm = MatMut::new(t.as_mut_slice(), M);
+        let mut zm = MatMut::new(z.as_mut_slice(), M);
+        schur::hessenberg(M, &mut tm, Some(&mut zm));
+        let mut sweeps = 0;
+        ok(schur::hqr(M, &mut tm, Some(&mut zm), true, &mut sweeps));
+    }
+    (t, z)
+}
+
+/// Checks T is quasi-triangular with standardized 2×2 blocks; returns its eigenvalues.
+fn quasi_triangular_eigenvalues<const M: usize>(t: &SMatrix<f64, M, M>) -> Vec<Complex<f64>> {
+    let mut out = Vec::new();
+    let mut k = 0;
+    while k < M {
+        for i in k + 2..M {
+            assert_eq!(t[(i, k)], 0.0, "T[{i},{k}] below the subdiagonal");
+        }
+        if k + 1 < M && t[(k + 1, k)] != 0.0 {
+            if k + 2 < M {
+                assert_eq!(t[(k + 2, k + 1)], 0.0, "two consecutive subdiagonals at {k}");
+            }
+            let (a, b, c, d) = (t[(k, k)], t[(k, k + 1)], t[(k + 1, k)], t[(k + 1, k + 1)]);
+            assert_eq!(a, d, "2x2 block at {k} not standardized");
+            assert!(b * c < 0.0, "2x2 block at {k} has real eigenvalues");
+            let im = (b.abs()).sqrt() * (c.abs()).sqrt();
+            out.push(Complex::new(a, im));
+            out.push(Complex::new(a, -im));
+            k += 2;
+        } else {
+            out.push(Complex::new(t[(k, k)], 0.0));
+            k += 1;
+        }
+    }
+    out
+}
+
+fn cdist(x: &Complex<f64>, y: &Complex<f64>) -> f64 {
+    (x.re - y.re).hypot(x.im - y.im)
+}
+
+/// Max over `ours` of the distance to the nearest unused eigenvalue in `reference`.
+fn eigen_distance(ours: &[Complex<f64>], reference: &[Complex<f64>]) -> f64 {
+    let mut used = vec![false; reference.len()];
+    let mut worst = 0.0f64;
+    for e in ours {
+        let mut best = (f64::INFINITY, 0);
+        for (j, r) in reference.iter().enumerate() {
+            if !used[j] && cdist(e, r) < best.0 {
+                best = (cdist(e, r), j);
+            }
+        }
+        used[best.1] = true;
+        worst = worst.max(best.0);
+    }
+    worst
+}
+
+fn check_schur<const M: usize>(h: &SMatrix<f64, M, M>, t: &SMatrix<f64, M, M>, z: &SMatrix<f64, M, M>) {
+    let orth = (z.transpose() * z - SMatrix::<f64, M, M>::identity()).abs().max();
+    assert!(orth <= 1e-14, "Z not orthogonal: {orth:e}");
+    let back = (z.transpose() * h * z - t).norm() / h.norm();
+    assert!(back <= 1e-14, "ZᵀHZ ≠ T: {back:e}");
+}
+
+#[test]
+fn lanv2_standardizes_and_reconstructs() {
+    let mut rng = Lcg(7);
+    for _ in 0..2000 {
+        let (a, b, c, d) = (rng.next(), rng.next(), rng.next(), rng.next());
+        let r = schur::lanv2(a, b, c, d);
+        let rot = SMatrix::<f64, 2, 2>::new(r.cs, -r.sn, r.sn, r.cs);
+        let std = SMatrix::<f64, 2, 2>::new(r.a, r.b, r.c, r.d);
+        let orig = SMatrix::<f64, 2, 2>::new(a, b, c, d);
+        assert!((rot * std * rot.transpose() - orig).norm() < 1e-15 * 4.0);
+        assert!(r.c == 0.0 || (r.a == r.d && r.b * r.c < 0.0));
+    }
+}
+
+#[test]
+fn schur_form_of_random_matrices_and_hamiltonians() {
+    let mut rng = Lcg(11);
+    for trial in 0..300 {
+        let scale = [1.0, 1e-3, 1e3, 1e6][trial % 4];
+        let h: SMatrix<f64, 8, 8> = rng.matrix(scale);
+        let (t, z) = schur_of(&h);
+        check_schur(&h, &t, &z);
+        let ours = quasi_triangular_eigenvalues(&t);
+        let reference: Vec<_> = h.complex_eigenvalues().iter().copied().collect();
+        let d = eigen_distance(&ours, &reference);
+        assert!(d <= 1e-9 * h.norm(), "eigenvalues moved by {d:e}");
+        // Eigenvalues preserved: trace and the sum of squares.
+        let tr: f64 = ours.iter().map(|e| e.re).sum();
+        assert!((tr - h.trace()).abs() <= 1e-13 * h.norm());
+    }
+    // Hamiltonians of random Riccati data (the solver's actual input).
+    for _ in 0..300 {
+        let a: SMatrix<f64, 4, 4> = rng.matrix(10.0);
+        let s = rng.symmetric::<4>(5.0);
+        let q = rng.symmetric::<4>(3.0);
+        let mut h = SMatrix::<f64, 8, 8>::zeros();
+        h.fixed_view_mut::<4, 4>(0, 0).copy_from(&a);
+        h.fixed_view_mut::<4, 4>(0, 4).copy_from(&(-s));
+        h.fixed_view_mut::<4, 4>(4, 0).copy_from(&(-q));
+        h.fixed_view_mut::<4, 4>(4, 4).copy_from(&(-a.transpose()));
+        let (t, z) = schur_of(&h);
+        check_schur(&h, &t, &z);
+        let ours = quasi_triangular_eigenvalues(&t);
+        // Hamiltonian spectrum is symmetric about the imaginary axis.
+        let mirrored: Vec<_> = ours.iter().map(|e| Complex::new(-e.re, e.im)).collect();
+        assert!(eigen_distance(&ours, &mirrored) <= 1e-8 * h.norm());
+    }
+    // Odd sizes and already-triangular / zero inputs.
+    let h5: SMatrix<f64, 5, 5> = rng.matrix(1.0);
+    let (t, z) = schur_of(&h5);
+    check_schur(&h5, &t, &z);
+    let zero = SMatrix::<f64, 6, 6>::zeros();
+    let (t, _) = schur_of(&zero);
+    assert_eq!(t, zero);
+    let upper = SMatrix::<f64, 5, 5>::from_fn(|i, j| if i <= j { (i + 2 * j) as f64 } else { 0.0 });
+    let (t, z) = schur_of(&upper);
+    check_schur(&upper, &t, &z);
+}
+
+/// A matrix with the given eigenvalues (real ones and pairs a ± bi), by a random similarity.
+fn with_spectrum<const M: usize>(rng: &mut Lcg, blocks: &[(f64, f64)]) -> SMatrix<f64, M, M> {
+    let mut d = SMatrix::<f64, M, M>::zeros();
+    let mut k = 0;
+    for &(re, im) in blocks {
+        if im == 0.0 {
+            d[(k, k)] = re;
+            k += 1;
+        } else {
+            d[(k, k)] = re;
+            d[(k + 1, k + 1)] = re;
+            d[(k, k + 1)] = im;
+            d[(k + 1, k)] = -im;
+            k += 2;
+        }
+    }
+    assert_eq!(k, M);
+    let v: SMatrix<f64, M, M> = SMatrix::identity() + rng.matrix::<M, M>(0.4);
+    let Some(vi) = v.try_inverse() else { unreachable!("singular similarity") };
+    v * d * vi
+}
+
+#[test]
+fn reordering_moves_the_known_stable_eigenvalues_first() {
+    let mut rng = Lcg(23);
+    let spectra: [&[(f64, f64)]; 5] = [
+        &[(3.0, 0.0), (-1.0, 0.0), (2.0, 1.0), (-2.0, 1.0), (0.5, 0.0), (-0.25, 0.0)],
+        &[(1.0, 2.0), (2.0, 3.0), (-1.0, 2.0), (-2.0, 3.0)],
+        &[(5.0, 0.0), (4.0, 0.0), (3.0, 0.0), (-3.0, 0.0), (-4.0, 0.0), (-5.0, 0.0), (1.0, 1.0)],
+        &[(0.1, 5.0), (-0.1, 5.0), (7.0, 0.0), (-7.0, 0.0)],
+        &[(2.0, 0.5), (-2.0, 0.5), (1.0, 0.0), (-1.0, 0.0), (-3.0, 0.0), (3.0, 0.0)],
+    ];
+    for round in 0..40 {
+        let spec = spectra[round % spectra.len()];
+        let count: usize = spec.iter().map(|&(_, im)| if im == 0.0 { 1 } else { 2 }).sum();
+        if count == 8 {
+            run_reorder::<8>(&mut rng, spec);
+        } else if count == 10 {
+            run_reorder::<10>(&mut rng, spec);
+        } else {
+            run_reorder::<6>(&mut rng, spec);
+        }
+    }
+}
+
+fn run_reorder<const M: usize>(rng: &mut Lcg, spec: &[(f64, f64)]) {
+    let h = with_spectrum::<M>(rng, spec);
+    let (mut t, mut z) = schur_of(&h);
+    let stable_expected: usize = spec.iter().filter(|b| b.0 < 0.0).map(|b| if b.1 == 0.0 { 1 } else { 2 }).sum();
+    {
+        let mut tm = MatMut::new(t.as_mut_slice(), M);
+        let mut zm = MatMut::new(z.as_mut_slice(), M);
+        let k = ok(schur::reorder_stable(M, &mut tm, &mut zm));
+        assert_eq!(k, stable_expected);
+    }
+    check_schur(&h, &t, &z);
+    let ours = quasi_triangular_eigenvalues(&t);
+    let mut expected: Vec<Complex<f64>> = Vec::new();
+    for &(re, im) in spec {
+        expected.push(Complex::new(re, im));
+        if im != 0.0 {
+            expected.push(Complex::new(re, -im));
+        }
+    }
+    for (i, e) in ours.iter().enumerate() {
+        assert_eq!(e.re < 0.0, i < stable_expected, "eigenvalue {i} = {e} on the wrong side");
+    }
+    let d = eigen_distance(&ours, &expected);
+    assert!(d < 1e-10, "eigenvalues moved by {d:e}");
+}
+
+#[test]
+fn lyapunov_solver_residual() {
+    let mut rng = Lcg(31);
+    for trial in 0..500 {
+        // A stable F: shift a random matrix left of its spectral abscissa.
+        let m: SMatrix<f64, 5, 5> = rng.matrix(3.0);
+        let shift = m.complex_eigenvalues().iter().map(|e| e.re).fold(f64::NEG_INFINITY, f64::max);
+        let f = m - SMatrix::<f64, 5, 5>::identity() * (shift + 0.1 + (trial % 7) as f64);
+        let c = rng.symmetric::<5>(2.0);
+        let mut x = SMatrix::<f64, 5, 5>::zeros();
+        let mut t = SMatrix::<f64, 5, 5>::zeros();
+        let mut u = SMatrix::<f64, 5, 5>::zeros();
+        let mut w = SMatrix::<f64, 5, 5>::zeros();
+        let info = {
+            let mut work = lyapunov::LyapunovWork {
+                t: MatMut::new(t.as_mut_slice(), 5),
+                u: MatMut::new(u.as_mut_slice(), 5),
+                w: MatMut::new(w.as_mut_slice(), 5),
+            };
+            ok(lyapunov::solve(
+                5,
+                MatRef::new(f.as_slice(), 5),
+                MatRef::new(c.as_slice(), 5),
+                &mut MatMut::new(x.as_mut_slice(), 5),
+                &mut work,
+            ))
+        };
+        let res = (f.transpose() * x + x * f - c).norm() / (2.0 * f.norm() * x.norm() + c.norm());
+        assert!(res < 1e-15 * 5.0, "Lyapunov residual {res:e}");
+        assert_eq!(x, x.transpose());
+        assert!(info.max_real < 0.0);
+    }
+}
+
+#[test]
+fn symmetric_eigenvalues_match_nalgebra() {
+    let mut rng = Lcg(41);
+    for trial in 0..500 {
+        let mut a = rng.symmetric::<6>(10.0);
+        if trial % 3 == 0 {
+            a[(0, 5)] = 0.0;
+            a[(5, 0)] = 0.0;
+        }
+        let mut reference: Vec<f64> = a.symmetric_eigenvalues().iter().copied().collect();
+        reference.sort_by(f64::total_cmp);
+        let mut work = a;
+        let (mut d, mut e) = ([0.0; 6], [0.0; 6]);
+        ok(dense::symmetric_eigenvalues(6, &mut MatMut::new(work.as_mut_slice(), 6), &mut d, &mut e));
+        d.sort_by(f64::total_cmp);
+        for (x, y) in d.iter().zip(&reference) {
+            assert!((x - y).abs() <= 1e-13 * a.norm(), "{x} vs {y}");
+        }
+    }
+}
+
+/// Relative residual as the report defines it.
+fn relative_residual<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    s: &SMatrix<f64, N, N>,
+    q: &SMatrix<f64, N, N>,
+    p: &SMatrix<f64, N, N>,
+) -> f64 {
+    let r = a.transpose() * p + p * a + q - p * s * p;
+    let (aa, pa, sa, qa) = (a.abs(), p.abs(), s.abs(), q.abs());
+    r.norm() / (qa + aa.transpose() * pa + pa * aa + pa * sa * pa).norm()
+}
+
+#[test]
+fn slicot_sb02md_example() {
+    // SLICOT SB02MD documentation example: A = [[0,1],[0,0]], Q = diag(1, 2), G = B R⁻¹ Bᵀ =
+    // [[0,0],[0,1]] → X = [[2, 1], [1, 2]].
+    let a = SMatrix::<f64, 2, 2>::new(0.0, 1.0, 0.0, 0.0);
+    let s = SMatrix::<f64, 2, 2>::new(0.0, 0.0, 0.0, 1.0);
+    let q = SMatrix::<f64, 2, 2>::new(1.0, 0.0, 0.0, 2.0);
+    let sol = ok(solve(&a, &s, &q, &RiccatiSettings::care()));
+    let x = SMatrix::<f64, 2, 2>::new(2.0, 1.0, 1.0, 2.0);
+    assert!((sol.p - x).abs().max() < 1e-14, "{}", sol.p);
+    assert!(sol.report.residual < 1e-15);
+    // The dynamic entry: same numbers.
+    let mut p = [0.0; 4];
+    let rep = ok(solve_dyn(2, a.as_slice(), s.as_slice(), q.as_slice(), None, &mut p, &RiccatiSettings::care()));
+    assert_eq!(&p, sol.p.as_slice());
+    assert_eq!(rep, sol.report);
+}
+
+#[test]
+fn matlab_care_example() {
+    // MATLAB `care` documentation: a = [[-3,2],[1,1]], b = [0;1], c = [1,-1], r = 3.
+    let a = SMatrix::<f64, 2, 2>::new(-3.0, 2.0, 1.0, 1.0);
+    let b = SMatrix::<f64, 2, 1>::new(0.0, 1.0);
+    let c = SMatrix::<f64, 1, 2>::new(1.0, -1.0);
+    let s = b * b.transpose() / 3.0;
+    let q = c.transpose() * c;
+    let sol = ok(solve(&a, &s, &q, &RiccatiSettings::care()));
+    let x = SMatrix::<f64, 2, 2>::new(0.5895, 1.8216, 1.8216, 8.8188);
+    assert!((sol.p - x).abs().max() < 5e-5, "{}", sol.p);
+    assert!(relative_residual(&a, &s, &q, &sol.p) < 1e-15);
+    // Closed-loop eigenvalues of the MATLAB example: −3.5026 and −1.4370.
+    assert!((sol.report.max_real_closed_loop + 1.4370).abs() < 1e-4);
+}
+
+fn exo_linearization(x: &Vec4) -> (Mat4, SMatrix<f64, 4, 2>) {
+    let model = ok(Exoskeleton::new(ExoParams::adult_default()));
+    let lin = ok(model.jacobians(x, &Vec2::zeros()));
+    (lin.a, lin.b)
+}
+
+#[test]
+fn exoskeleton_hinf_cold_and_warm() {
+    let (a, b) = exo_linearization(&Vec4::zeros());
+    let q = Mat4::from_diagonal(&Vec4::new(100.0, 1.0, 100.0, 1.0));
+    let l = Mat4::identity();
+    let settings = RiccatiSettings::default();
+    let cold = ok(solve_hinf(&a, &b, &q, 0.01, 5.0, &l, None, &settings));
+    let s = ok(hinf_weight(&b, 0.01, 5.0, &l));
+    assert!(cold.report.residual < 1e-14, "{:?}", cold.report);
+    assert!((relative_residual(&a, &s, &q, &cold.p) - cold.report.residual).abs() < 1e-15);
+    assert!(cold.report.min_eig_p > 0.0 && cold.report.max_real_closed_loop < 0.0);
+    assert!(matches!(cold.report.path, SolvePath::Schur | SolvePath::SchurRefined));
+    // Warm start from a perturbed P at a nearby state.
+    let (a2, b2) = exo_linearization(&Vec4::new(0.01, 0.05, 0.02, -0.03));
+    let s2 = ok(hinf_weight(&b2, 0.01, 5.0, &l));
+    let warm = ok(solve_warm(&a2, &s2, &q, &cold.p, &settings));
+    let cold2 = ok(solve(&a2, &s2, &q, &settings));
+    assert_eq!(warm.report.path, SolvePath::Warm);
+    assert!(warm.report.newton_steps >= 1 && warm.report.newton_steps <= 4);
+    assert!((warm.p - cold2.p).norm() <= 1e-12 * cold2.p.norm());
+    // Warm start from garbage falls back to Schur and still returns the stabilizing P.
+    let bad = -Mat4::identity() * 1e3;
+    let fallback = ok(solve_warm(&a2, &s2, &q, &bad, &settings));
+    assert!(matches!(fallback.report.path, SolvePath::WarmFallbackToSchur | SolvePath::WarmFallbackToSchurRefined));
+    assert!((fallback.p - cold2.p).norm() <= 1e-12 * cold2.p.norm());
+    // Balancing gives the same P.
+    let balanced = ok(solve(&a2, &s2, &q, &RiccatiSettings { balance: true, ..settings }));
+    assert!((balanced.p - cold2.p).norm() <= 1e-12 * cold2.p.norm());
+}
+
+#[test]
+fn rho_min_of_the_exoskeleton_and_the_typed_failures_around_it() {
+    let (a, b) = exo_linearization(&Vec4::zeros());
+    let l = Mat4::identity();
+    let settings = RiccatiSettings::default();
+    let search = RhoSearch::default();
+    // ρ_min at x = 0 (SciPy's solve_continuous_are agrees in tests/test_riccati.py): the
+    // boundary where the stabilizing P turns positive definite.
+    for (q, expect) in [
+        (Mat4::identity(), 1.319527),
+        (Mat4::from_diagonal(&Vec4::new(1e4, 10.0, 1e4, 10.0)), 5.598330),
+        (Mat4::from_diagonal(&Vec4::new(1e5, 100.0, 1e5, 100.0)), 12.072506),
+    ] {
+        let found = ok(rho_min(&a, &b, &q, 0.01, &l, &settings, &search));
+        assert!((found.rho - expect).abs() < 2e-6 * expect, "rho_min = {} vs {expect}", found.rho);
+        assert!(found.lower < found.upper && found.upper - found.lower <= 1e-6 * found.upper);
+        assert!(solve_hinf(&a, &b, &q, 0.01, 1.001 * found.rho, &l, None, &settings).is_ok());
+        match solve_hinf(&a, &b, &q, 0.01, 0.999 * found.rho, &l, None, &settings) {
+            Err(RiccatiError::NotPositiveDefinite { .. }) | Err(RiccatiError::NoStabilizingSolution { .. }) => {}
+            other => unreachable!("below rho_min: {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn argument_and_data_errors_are_typed() {
+    let (a, b) = exo_linearization(&Vec4::zeros());
+    let l = Mat4::identity();
+    let q = Mat4::identity();
+    let s = RiccatiSettings::default();
+    assert_eq!(
+        solve_hinf(&a, &b, &q, 0.0, 5.0, &l, None, &s).map(|_| ()),
+        Err(RiccatiError::InvalidArgument { what: "r must be > 0" })
+    );
+    assert_eq!(
+        solve_hinf(&a, &b, &q, 0.01, -1.0, &l, None, &s).map(|_| ()),
+        Err(RiccatiError::InvalidArgument { what: "rho must be > 0" })
+    );
+    assert_eq!(hinf_weight(&b, f64::NAN, 5.0, &l), Err(RiccatiError::NonFiniteInput));
+    let mut an = a;
+    an[(2, 1)] = f64::INFINITY;
+    assert_eq!(solve(&an, &q, &q, &s).map(|_| ()), Err(RiccatiError::NonFiniteInput));
+    let bad = RiccatiSettings { warm_tol: -1.0, ..s };
+    assert!(matches!(bad.validate(), Err(RiccatiError::InvalidArgument { .. })));
+    // A simple Hamiltonian eigenvalue pair on the imaginary axis: P² + 1 = 0 (A = 0, S = −1,
+    // Q = 1) has no real solution; H = [[0, 1], [−1, 0]] has eigenvalues ±i.
+    let one = |v: f64| SMatrix::<f64, 1, 1>::new(v);
+    match solve(&one(0.0), &one(-1.0), &one(1.0), &RiccatiSettings::care()) {
+        Err(e @ RiccatiError::NoStabilizingSolution { cause: Unstable::NearImaginaryAxis, .. }) => {
+            assert_eq!(e.name(), "NoStabilizingSolution");
+        }
+        other => unreachable!("{other:?}"),
+    }
+    // An uncontrollable oscillator: H has the double (defective) pair ±i, which rounding splits
+    // by √ε — found at one of the later checks, still as NoStabilizingSolution.
+    let a0 = SMatrix::<f64, 2, 2>::new(0.0, 1.0, -1.0, 0.0);
+    let s0 = SMatrix::<f64, 2, 2>::zeros();
+    let q0 = SMatrix::<f64, 2, 2>::identity();
+    assert!(matches!(solve(&a0, &s0, &q0, &RiccatiSettings::care()), Err(RiccatiError::NoStabilizingSolution { .. })));
+    assert!(solve_dyn(17, &[], &[], &[], None, &mut [], &s).is_err());
+}
+
+#[test]
+fn random_lqr_and_hinf_problems_have_small_residuals() {
+    let mut rng = Lcg(97);
+    let settings = RiccatiSettings::care();
+    let mut solved = 0;
+    for trial in 0..400 {
+        let a: SMatrix<f64, 6, 6> = rng.matrix(1.0 + (trial % 5) as f64 * 10.0);
+        let b: SMatrix<f64, 6, 2> = rng.matrix(1.0);
+        let q = {
+            let c: SMatrix<f64, 6, 6> = rng.matrix(1.0);
+            c.transpose() * c + SMatrix::<f64, 6, 6>::identity() * 0.1
+        };
+        let s = b * b.transpose() * 2.0 - SMatrix::<f64, 6, 6>::identity() * if trial % 2 == 0 { 0.0 } else { 0.05 };
+        if let Ok(sol) = solve(&a, &s, &q, &settings) {
+            solved += 1;
+            let res = relative_residual(&a, &s, &q, &sol.p);
+            assert!(res < 1e-13, "trial {trial}: residual {res:e}");
+            let ac = a - s * sol.p;
+            let abscissa = ac.complex_eigenvalues().iter().map(|e| e.re).fold(f64::NEG_INFINITY, f64::max);
+            assert!(abscissa < 0.0);
+            assert!((abscissa - sol.report.max_real_closed_loop).abs() <= 1e-8 * ac.norm());
+        }
+    }
+    assert!(solved > 300, "only {solved} of 400 solved");
+}
+
+
+#[test]
+fn zz_sweeps() {
+    let model = ok(Exoskeleton::new(ExoParams::adult_default()));
+    let q = Mat4::from_diagonal(&Vec4::new(100.0, 1.0, 100.0, 1.0));
+    for t in [0.0, 0.1, 0.3, 0.5] {
+        let w = 2.0 * core::f64::consts::PI;
+        let x = Vec4::new(0.4 * (w * t as f64).sin(), 0.4 * w * (w * t as f64).cos(), 0.6 * (1.0 - (w * t as f64).cos()), 0.6 * w * (w * t as f64).sin());
+        let lin = ok(model.jacobians(&x, &Vec2::new(5.0, -2.0)));
+        let s = ok(hinf_weight(&lin.b, 0.01, 5.0, &Mat4::identity()));
+        let mut h = SMatrix::<f64, 8, 8>::zeros();
+        h.fixed_view_mut::<4, 4>(0, 0).copy_from(&lin.a);
+        h.fixed_view_mut::<4, 4>(0, 4).copy_from(&(-s));
+        h.fixed_view_mut::<4, 4>(4, 0).copy_from(&(-q));
+        h.fixed_view_mut::<4, 4>(4, 4).copy_from(&(-lin.a.transpose()));
+        let mut tt = h;
+        let mut z = SMatrix::<f64, 8, 8>::zeros();
+        let mut sweeps = 0;
+        {
+            let mut tm = MatMut::new(tt.as_mut_slice(), 8);
+            let mut zm = MatMut::new(z.as_mut_slice(), 8);
+            schur::hessenberg(8, &mut tm, Some(&mut zm));
+            ok(schur::hqr(8, &mut tm, Some(&mut zm), true, &mut sweeps));
+        }
+        let sol = ok(solve(&lin.a, &s, &q, &RiccatiSettings { refine: false, ..RiccatiSettings::default() }));
+        println!("t={t} ham sweeps {sweeps}, total {} eig {:?}", sol.report.qr_sweeps, quasi_triangular_eigenvalues(&tt));
+    }
+}
