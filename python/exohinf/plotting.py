@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -48,7 +49,7 @@ def plot_result(result: SimResult, title: str = "") -> Figure:
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     if title:
-        fig.suptitle(title)
+        fig.suptitle(textwrap.fill(title, 130), fontsize=9)
     return fig
 
 

@@ -35,17 +35,25 @@ fn input_error(e: ParamError) -> PyErr {
     error(Kind::Input, e.to_string())
 }
 
+/// The value of a Python number or a 0-d array (a 1-element array is not a number here).
+fn scalar(obj: &Bound<'_, PyAny>) -> Option<f64> {
+    let zero_dim = obj
+        .getattr("ndim")
+        .and_then(|n| n.extract::<usize>())
+        .is_ok_and(|n| n == 0);
+    if obj.is_instance_of::<PyFloat>() || obj.is_instance_of::<PyInt>() || zero_dim {
+        obj.extract::<f64>().ok()
+    } else {
+        None
+    }
+}
+
 /// A per-joint pair from a number (both joints) or an array of shape (2,).
 fn pair(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec2> {
-    match obj.extract::<f64>() {
-        Ok(v) if obj.is_instance_of::<PyFloat>() || obj.is_instance_of::<PyInt>() => {
-            if v.is_finite() {
-                Ok(Vec2::new(v, v))
-            } else {
-                Err(error(Kind::Input, format!("{name}: {v} is not finite")))
-            }
-        }
-        _ => fixed(obj, name),
+    match scalar(obj) {
+        Some(v) if v.is_finite() => Ok(Vec2::new(v, v)),
+        Some(v) => Err(error(Kind::Input, format!("{name}: {v} is not finite"))),
+        None => fixed(obj, name),
     }
 }
 
@@ -160,9 +168,9 @@ impl PyReference {
     ) -> PyResult<Self> {
         let starts = vector(t_start, "t_start")?;
         let k = starts.len();
-        let durations = match duration.extract::<f64>() {
-            Ok(d) => vec![d; k],
-            Err(_) => vector(duration, "duration")?,
+        let durations = match scalar(duration) {
+            Some(d) => vec![d; k],
+            None => vector(duration, "duration")?,
         };
         let (rows, cols, targets) = matrix(q_target, "q_target")?;
         if durations.len() != k || rows != k || cols != 2 {
@@ -305,8 +313,8 @@ impl PyReference {
         py: Python<'py>,
         t: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyTuple>> {
-        let scalar = t.extract::<f64>().ok();
-        let times = match scalar {
+        let number = scalar(t);
+        let times = match number {
             Some(v) => vec![v],
             None => vector(t, "t")?,
         };
@@ -327,7 +335,7 @@ impl PyReference {
             })
             .map_err(parameter_error)?;
         let out = |v: Vec<f64>| -> PyResult<Bound<'py, PyAny>> {
-            if scalar.is_some() {
+            if number.is_some() {
                 Ok(PyArray1::from_vec(py, v).into_any())
             } else {
                 Ok(rows_out(py, n, 2, v)?.into_any())

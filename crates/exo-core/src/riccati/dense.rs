@@ -66,6 +66,17 @@ impl IndexMut<(usize, usize)> for MatMut<'_> {
     }
 }
 
+/// √(a² + b²): the plain formula when it cannot overflow or underflow, libm's otherwise.
+#[inline(always)]
+pub(crate) fn hypot(a: f64, b: f64) -> f64 {
+    let s = a * a + b * b;
+    if s < 1e300 && s > 1e-290 {
+        libm::sqrt(s)
+    } else {
+        libm::hypot(a, b)
+    }
+}
+
 /// `dst = src` on the leading `rows × cols` block.
 pub(crate) fn copy(rows: usize, cols: usize, src: MatRef<'_>, dst: &mut MatMut<'_>) {
     for j in 0..cols {
@@ -366,12 +377,12 @@ pub(crate) fn symmetric_eigenvalues(n: usize, a: &mut MatMut<'_>, d: &mut [f64],
         }
         let dd = 0.5 * (d[hi - 1] - d[hi]);
         let eh = e[hi - 1];
-        let root = libm::hypot(dd, eh);
+        let root = hypot(dd, eh);
         let mu = d[hi] - eh * eh / (dd + if dd >= 0.0 { root } else { -root });
         let mut x = d[lo] - mu;
         let mut z = e[lo];
         for k in lo..hi {
-            let r = libm::hypot(x, z);
+            let r = hypot(x, z);
             let (c, s) = if r == 0.0 { (1.0, 0.0) } else { (x / r, z / r) };
             if k > lo {
                 e[k - 1] = r;

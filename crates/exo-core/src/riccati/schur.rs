@@ -16,7 +16,7 @@
 //! [[a, b], [c, a]] with b c < 0 (a complex pair a ± i√|bc|), so the real part of every eigenvalue
 //! sits on the diagonal of T.
 
-use super::dense::{MatMut, MatRef};
+use super::dense::{hypot, MatMut, MatRef};
 
 const EPS: f64 = f64::EPSILON;
 const SAFMIN: f64 = f64::MIN_POSITIVE;
@@ -49,21 +49,26 @@ fn rot_cols(t: &mut MatMut<'_>, k1: usize, k2: usize, r0: usize, r1: usize, c: f
     }
 }
 
-/// Euclidean norm of a short vector, rescaled only when the plain sum of squares would
-/// under- or overflow.
-fn norm2(x: &[f64]) -> f64 {
-    let mut s = 0.0;
+/// Sum of squares of `x`, and whether it is safely inside the floating-point range (no
+/// overflow, no loss to underflow), so that its square root is accurate.
+#[inline(always)]
+fn sum_squares(alpha: f64, x: &[f64]) -> (f64, bool) {
+    let mut s = alpha * alpha;
     for v in x {
         s += v * v;
     }
-    if s.is_finite() && s > 1e-280 {
-        return libm::sqrt(s);
-    }
-    let big = x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    (s, s < 1e300 && s > 1e-290)
+}
+
+/// Euclidean norm of [α, x], rescaled by the largest entry only when the plain sum of squares
+/// would overflow or underflow.
+#[cold]
+fn scaled_norm(alpha: f64, x: &[f64]) -> f64 {
+    let big = x.iter().fold(alpha.abs(), |m, v| m.max(v.abs()));
     if big == 0.0 || !big.is_finite() {
         return big;
     }
-    let mut s = 0.0;
+    let mut s = (alpha / big) * (alpha / big);
     for v in x {
         let r = v / big;
         s += r * r;
@@ -72,37 +77,25 @@ fn norm2(x: &[f64]) -> f64 {
 }
 
 /// Householder reflector (LAPACK dlarfg): given α and x, finds β, τ and v = [1, v₂…] with
-/// (I − τ v vᵀ)[α; x] = [β; 0]. Overwrites `alpha` with β and `x` with v₂…; returns τ.
+/// (I − τ v vᵀ)[α; x] = [β; 0], β = −sign(α)‖[α; x]‖. Overwrites `alpha` with β and `x` with
+/// v₂…; returns τ (0 when x = 0: the identity).
+#[inline]
 pub(crate) fn larfg(alpha: &mut f64, x: &mut [f64]) -> f64 {
-    let xnorm = norm2(x);
-    if xnorm == 0.0 {
+    let (xs, _) = sum_squares(0.0, x);
+    if xs == 0.0 {
         return 0.0;
     }
     let a = *alpha;
-    let mut beta = -libm::copysign(libm::hypot(a, xnorm), a);
-    let mut a_s = a;
-    let mut knt = 0;
-    let rsafmn = 1.0 / (SAFMIN / EPS);
-    if beta.abs() < SAFMIN / EPS {
-        // Rescale (rarely needed): β and x are tiny.
-        while beta.abs() < SAFMIN / EPS && knt < 20 {
-            knt += 1;
-            for v in x.iter_mut() {
-                *v *= rsafmn;
-            }
-            beta *= rsafmn;
-            a_s *= rsafmn;
-        }
-        let xn = norm2(x);
-        beta = -libm::copysign(libm::hypot(a_s, xn), a_s);
+    let (s, safe) = sum_squares(a, x);
+    let norm = if safe { libm::sqrt(s) } else { scaled_norm(a, x) };
+    if !(norm > 0.0) || !norm.is_finite() {
+        return 0.0;
     }
-    let tau = (beta - a_s) / beta;
-    let scal = 1.0 / (a_s - beta);
+    let beta = -libm::copysign(norm, a);
+    let tau = (beta - a) / beta;
+    let scal = 1.0 / (a - beta);
     for v in x.iter_mut() {
         *v *= scal;
-    }
-    for _ in 0..knt {
-        beta *= SAFMIN / EPS;
     }
     *alpha = beta;
     tau
@@ -124,8 +117,8 @@ pub(crate) struct Lanv2 {
 /// either cc = 0 (real eigenvalues aa, dd) or aa = dd and bb·cc < 0 (a complex pair).
 pub(crate) fn lanv2(a: f64, b: f64, c: f64, d: f64) -> Lanv2 {
     const MULTPL: f64 = 4.0;
-    // SAFMN2 = 2^⌊log2(SAFMIN/EPS)/2⌋, as dlanv2.
-    let safmn2 = libm::pow(2.0, libm::trunc(libm::log2(SAFMIN / EPS) / 2.0));
+    // SAFMN2 = 2^⌊log2(SAFMIN/EPS)/2⌋ = 2^−485, as dlanv2.
+    let safmn2 = f64::from_bits(((1023 - 485) as u64) << 52);
     let safmx2 = 1.0 / safmn2;
     let (mut a, mut b, mut c, mut d) = (a, b, c, d);
     let (mut cs, mut sn);
@@ -153,7 +146,7 @@ pub(crate) fn lanv2(a: f64, b: f64, c: f64, d: f64) -> Lanv2 {
             z = p + libm::copysign(libm::sqrt(scale) * libm::sqrt(z), p);
             a = d + z;
             d -= (bcmax / z) * bcmis;
-            let tau = libm::hypot(c, z);
+            let tau = hypot(c, z);
             cs = z / tau;
             sn = c / tau;
             b -= c;
@@ -182,7 +175,7 @@ pub(crate) fn lanv2(a: f64, b: f64, c: f64, d: f64) -> Lanv2 {
                 break;
             }
             p = 0.5 * temp;
-            let mut tau = libm::hypot(sigma, temp);
+            let mut tau = hypot(sigma, temp);
             cs = libm::sqrt(0.5 * (1.0 + sigma.abs() / tau));
             sn = -(p / (tau * cs)) * libm::copysign(1.0, sigma);
             let aa = a * cs + b * sn;
@@ -637,7 +630,7 @@ pub(crate) fn swap_blocks(n: usize, t: &mut MatMut<'_>, z: &mut MatMut<'_>, j1: 
         let t22 = t[(j2, j2)];
         let f = t[(j1, j2)];
         let g = t22 - t11;
-        let r = libm::hypot(f, g);
+        let r = hypot(f, g);
         let (cs, sn) = if g == 0.0 { (1.0, 0.0) } else if f == 0.0 { (0.0, 1.0) } else { (f / r, g / r) };
         if j3 < n {
             rot_rows(t, j1, j2, j3, n, cs, sn);

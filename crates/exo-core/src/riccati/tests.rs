@@ -485,3 +485,22 @@ fn zz_sweeps() {
         println!("t={t} ham sweeps {sweeps}, total {} eig {:?}", sol.report.qr_sweeps, quasi_triangular_eigenvalues(&tt));
     }
 }
+
+#[test]
+fn zz_warm_steps() {
+    let model = ok(Exoskeleton::new(ExoParams::adult_default()));
+    let q = Mat4::from_diagonal(&Vec4::new(100.0, 1.0, 100.0, 1.0));
+    let state = |t: f64| {
+        let w = 2.0 * core::f64::consts::PI;
+        Vec4::new(0.4 * (w * t).sin(), 0.4 * w * (w * t).cos(), 0.6 * (1.0 - (w * t).cos()), 0.6 * w * (w * t).sin())
+    };
+    let lin = |x: Vec4| {
+        let lin = ok(model.jacobians(&x, &Vec2::new(5.0, -2.0)));
+        (lin.a, ok(hinf_weight(&lin.b, 0.01, 5.0, &Mat4::identity())))
+    };
+    let (a0, s0) = lin(state(0.299));
+    let (a, s) = lin(state(0.3));
+    let prev = ok(solve(&a0, &s0, &q, &RiccatiSettings::default()));
+    let w = ok(solve_warm(&a, &s, &q, &prev.p, &RiccatiSettings::default()));
+    println!("{:?}\n{:?}", prev.report, w.report);
+}
