@@ -1,4 +1,4 @@
-"""The ``exohinf`` command line: ``reproduce``, ``simulate``."""
+"""The ``exohinf`` command line: ``reproduce``, ``simulate``, ``loop``."""
 
 from __future__ import annotations
 
@@ -34,6 +34,28 @@ def _simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _loop(args: argparse.Namespace) -> int:
+    import json
+
+    from exohinf._exohinf import run_loop
+
+    report = json.loads(run_loop(args.rate, args.seconds, args.cpu, args.fifo, args.spin_us))
+    timing = report["timing"]
+    print(f"{timing['ticks']} ticks at {timing['rate_hz']} Hz; {timing['setup']['scheduler']}; {timing['setup']['cpu_pinning']}")
+    print(f"{'[µs]':<28} {'p50':>9} {'p99':>9} {'p99.9':>9} {'max':>9}")
+    for label, s in [
+        ("period jitter", timing["period_jitter_us"]),
+        ("wake-up latency", timing["wake_latency_us"]),
+        ("tick compute (ctrl+plant)", timing["compute_us"]),
+        ("controller update", report["controller_compute_us"]),
+    ]:
+        print(f"{label:<28} {s['p50']:>9.2f} {s['p99']:>9.2f} {s['p999']:>9.2f} {s['max']:>9.2f}")
+    print(f"deadline misses: {timing['deadline_misses']}; degraded updates: {report['degraded_updates']}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=2), encoding="utf-8")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     from exohinf import scenarios
 
@@ -54,6 +76,15 @@ def main(argv: list[str] | None = None) -> int:
     sim.add_argument("--plot", help="write the figure to this PNG")
     sim.add_argument("--csv", help="write the time series to this CSV")
     sim.set_defaults(func=_simulate)
+
+    loop = sub.add_parser("loop", help="run the controller and filter in a fixed-rate loop and print jitter statistics")
+    loop.add_argument("--rate", type=float, default=1000.0, help="loop rate [Hz] (default 1000)")
+    loop.add_argument("--seconds", type=float, default=10.0, help="duration [s] (default 10)")
+    loop.add_argument("--cpu", type=int, default=None, help="pin the loop thread to this CPU")
+    loop.add_argument("--fifo", type=int, default=None, help="SCHED_FIFO priority (1-99), when permitted")
+    loop.add_argument("--spin-us", type=int, default=50, help="busy-wait before each deadline [µs]")
+    loop.add_argument("--json", help="write the JSON report to this file")
+    loop.set_defaults(func=_loop)
 
     args = parser.parse_args(argv)
     return int(args.func(args))

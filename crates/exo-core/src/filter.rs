@@ -9,7 +9,8 @@
 //! The existence condition P⁻⁻¹ − θW + HᵀR⁻¹H ≻ 0 is checked at every measurement update with
 //! θ > 0, by Cholesky factors: with P⁻ = LLᵀ it is congruent to I − θ LᵀWL + LᵀHᵀR⁻¹HL. When it
 //! fails (or P⁻ is not positive definite) that update uses θ = 0, the ordinary Kalman update,
-//! which always exists, and the fallback counter is incremented. θ = 0 is the Kalman filter.
+//! which always exists, and the fallback counter is incremented. θ = 0 is the Kalman filter
+//! (no check needed: the condition then holds for any P⁻ ≻ 0).
 //!
 //! [`LinearHinfFilter`] is the recursion on a given (F, G, H); [`HinfKalmanFilter`] runs the same
 //! core on the exoskeleton, propagating the estimate through the nonlinear model and F = e^{A dt}
@@ -52,38 +53,18 @@ pub struct FilterSettings {
 impl FilterSettings {
     /// Settings with the defaults θ = 0, W = I4 and H picking θ1 and θ2.
     pub fn new(q: Mat4, r: Mat2) -> Self {
-        Self {
-            q,
-            r,
-            theta: 0.0,
-            w: Mat4::identity(),
-            h: angle_measurement(),
-        }
+        Self { q, r, theta: 0.0, w: Mat4::identity(), h: angle_measurement() }
     }
 
     /// Checks the ranges and returns the settings with the symmetric parts of Q, R and W.
     pub fn validated(&self) -> Result<Self, ParamError> {
         if !(self.theta.is_finite() && self.theta >= 0.0) {
-            return Err(ParamError {
-                field: "theta",
-                value: self.theta,
-                allowed: "finite and >= 0",
-            });
+            return Err(ParamError { field: "theta", value: self.theta, allowed: "finite and >= 0" });
         }
         if let Some(bad) = self.h.iter().find(|v| !v.is_finite()) {
-            return Err(ParamError {
-                field: "H",
-                value: *bad,
-                allowed: "finite",
-            });
+            return Err(ParamError { field: "H", value: *bad, allowed: "finite" });
         }
-        Ok(Self {
-            q: psd(&self.q, "Q")?,
-            r: pd2(&self.r, "R")?,
-            theta: self.theta,
-            w: psd(&self.w, "W")?,
-            h: self.h,
-        })
+        Ok(Self { q: psd(&self.q, "Q")?, r: pd2(&self.r, "R")?, theta: self.theta, w: psd(&self.w, "W")?, h: self.h })
     }
 }
 
@@ -93,24 +74,13 @@ pub fn angle_measurement() -> Mat2x4 {
 }
 
 /// The symmetric part of a finite, symmetric (to [`SYMMETRY_TOL`]) matrix.
-fn symmetric<const N: usize>(
-    m: &SMatrix<f64, N, N>,
-    field: &'static str,
-) -> Result<SMatrix<f64, N, N>, ParamError> {
+fn symmetric<const N: usize>(m: &SMatrix<f64, N, N>, field: &'static str) -> Result<SMatrix<f64, N, N>, ParamError> {
     if let Some(bad) = m.iter().find(|v| !v.is_finite()) {
-        return Err(ParamError {
-            field,
-            value: *bad,
-            allowed: "finite",
-        });
+        return Err(ParamError { field, value: *bad, allowed: "finite" });
     }
     let asymmetry = (m - m.transpose()).abs().max();
     if asymmetry > SYMMETRY_TOL * m.abs().max() {
-        return Err(ParamError {
-            field,
-            value: asymmetry,
-            allowed: "symmetric (the value is max |M - M^T|)",
-        });
+        return Err(ParamError { field, value: asymmetry, allowed: "symmetric (the value is max |M - M^T|)" });
     }
     Ok((m + m.transpose()) * 0.5)
 }
@@ -120,17 +90,12 @@ fn symmetric<const N: usize>(
 fn psd(m: &Mat4, field: &'static str) -> Result<Mat4, ParamError> {
     let s = symmetric(m, field)?;
     let allowed = "symmetric positive semidefinite (the value is the smallest eigenvalue)";
-    let lowest = SymmetricEigen::try_new(s, f64::EPSILON, 1000).map_or(f64::NAN, |e| {
-        e.eigenvalues.iter().copied().fold(f64::INFINITY, f64::min)
-    });
+    let lowest = SymmetricEigen::try_new(s, f64::EPSILON, 1000)
+        .map_or(f64::NAN, |e| e.eigenvalues.iter().copied().fold(f64::INFINITY, f64::min));
     if lowest >= -SYMMETRY_TOL * s.abs().max() {
         Ok(s)
     } else {
-        Err(ParamError {
-            field,
-            value: lowest,
-            allowed,
-        })
+        Err(ParamError { field, value: lowest, allowed })
     }
 }
 
@@ -212,11 +177,7 @@ impl LinearHinfFilter {
         let settings = settings.validated()?;
         let p0 = psd(&p0, "P0")?;
         if let Some(bad) = x0.iter().find(|v| !v.is_finite()) {
-            return Err(ParamError {
-                field: "x0",
-                value: *bad,
-                allowed: "finite",
-            });
+            return Err(ParamError { field: "x0", value: *bad, allowed: "finite" });
         }
         // R is positive definite, so the inverse exists; the guard keeps the code panic-free.
         let r_inv = settings.r.try_inverse().ok_or(ParamError {
@@ -224,14 +185,7 @@ impl LinearHinfFilter {
             value: settings.r.determinant(),
             allowed: "invertible",
         })?;
-        Ok(Self {
-            settings,
-            r_inv,
-            x: x0,
-            p: p0,
-            p0,
-            fallbacks: 0,
-        })
+        Ok(Self { settings, r_inv, x: x0, p: p0, p0, fallbacks: 0 })
     }
 
     pub fn settings(&self) -> &FilterSettings {
@@ -325,8 +279,9 @@ impl LinearHinfFilter {
 
 /// The H∞ Kalman filter on the exoskeleton: measurement update of [`LinearHinfFilter`]; time
 /// update x̂⁻(k+1) = x̂(k) propagated through the nonlinear model over `dt` with the held torque
-/// (RK4, [`plant::step`]), P⁻(k+1) = F P Fᵀ + Q with F = e^{A dt} ([`plant::expm`]) of the
-/// linearization A at (x̂(k), u(k)).
+/// (RK4, [`plant::step`]), P⁻(k+1) = F P Fᵀ + Q with F = e^{A dt} ([`plant::expm`]: [6/6]
+/// Padé with scaling and squaring, backward error ≤ 3.4·10⁻¹⁶ ‖A dt‖) of the linearization A
+/// at (x̂(k), u(k)).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct HinfKalmanFilter {
     model: Exoskeleton,
@@ -350,28 +305,13 @@ impl HinfKalmanFilter {
         p0: Mat4,
     ) -> Result<Self, ParamError> {
         if !(dt.is_finite() && dt > 0.0) {
-            return Err(ParamError {
-                field: "dt",
-                value: dt,
-                allowed: "finite and > 0",
-            });
+            return Err(ParamError { field: "dt", value: dt, allowed: "finite and > 0" });
         }
         if substeps == 0 {
-            return Err(ParamError {
-                field: "substeps",
-                value: 0.0,
-                allowed: ">= 1",
-            });
+            return Err(ParamError { field: "substeps", value: 0.0, allowed: ">= 1" });
         }
         let core = LinearHinfFilter::new(settings, x0, p0)?;
-        Ok(Self {
-            model,
-            dt,
-            substeps,
-            core,
-            primed: false,
-            status: EstimatorStatus::Ok,
-        })
+        Ok(Self { model, dt, substeps, core, primed: false, status: EstimatorStatus::Ok })
     }
 
     /// The recursion state: estimate, covariance, settings and fallback counter.
@@ -386,8 +326,8 @@ impl HinfKalmanFilter {
     /// The nonlinear time update with the torque `u` held over the sample.
     pub fn predict(&mut self, u: &Vec2) -> Result<(), FilterError> {
         let x = *self.core.x();
-        let x_next = plant::step(&self.model, &x, u, &Vec2::zeros(), self.dt, self.substeps)
-            .map_err(FilterError::Model)?;
+        let x_next =
+            plant::step(&self.model, &x, u, &Vec2::zeros(), self.dt, self.substeps).map_err(FilterError::Model)?;
         let lin = self.model.jacobians(&x, u).map_err(FilterError::Model)?;
         let f = plant::expm(&(lin.a * self.dt)).map_err(FilterError::Model)?;
         self.core.propagate(x_next, &f)
@@ -438,9 +378,7 @@ mod tests {
     #[test]
     fn one_kalman_step_by_hand() {
         // Scalar-like check on the first joint: P⁻ = 1, R = 0.01 → K = 1/1.01, P = 0.01/1.01.
-        let Ok(mut f) = LinearHinfFilter::new(settings(), Vec4::zeros(), Mat4::identity()) else {
-            unreachable!()
-        };
+        let Ok(mut f) = LinearHinfFilter::new(settings(), Vec4::zeros(), Mat4::identity()) else { unreachable!() };
         assert_eq!(f.update(&Vec2::new(1.0, -2.0)), Ok(UpdateKind::Nominal));
         let k = 1.0 / 1.01;
         assert!((f.x()[0] - k).abs() < 1e-15 && (f.x()[2] + 2.0 * k).abs() < 1e-15);
@@ -450,9 +388,7 @@ mod tests {
         fm[(0, 1)] = 0.1;
         fm[(2, 3)] = 0.1;
         let p_before = *f.p();
-        let Ok(()) = f.predict(&fm, &Mat4x2::zeros(), &Vec2::zeros()) else {
-            unreachable!()
-        };
+        let Ok(()) = f.predict(&fm, &Mat4x2::zeros(), &Vec2::zeros()) else { unreachable!() };
         let expected = fm * p_before * fm.transpose() + Mat4::identity() * 1e-4;
         assert!((f.p() - expected).abs().max() < 1e-16);
         assert!((f.x()[0] - k).abs() < 1e-15);
@@ -461,55 +397,32 @@ mod tests {
     #[test]
     fn hinf_update_matches_the_information_form() {
         // P = (P⁻⁻¹ − θW + HᵀR⁻¹H)⁻¹ when the bound exists.
-        let s = FilterSettings {
-            theta: 0.5,
-            ..settings()
-        };
+        let s = FilterSettings { theta: 0.5, ..settings() };
         let p0 = Mat4::from_diagonal(&Vec4::new(0.5, 0.8, 0.3, 0.9));
-        let Ok(mut f) = LinearHinfFilter::new(s, Vec4::zeros(), p0) else {
-            unreachable!()
-        };
+        let Ok(mut f) = LinearHinfFilter::new(s, Vec4::zeros(), p0) else { unreachable!() };
         assert_eq!(f.update(&Vec2::new(0.1, 0.2)), Ok(UpdateKind::Nominal));
-        let Some(p0_inv) = p0.try_inverse() else {
-            unreachable!()
-        };
+        let Some(p0_inv) = p0.try_inverse() else { unreachable!() };
         let h = angle_measurement();
         let info = p0_inv - Mat4::identity() * 0.5 + h.transpose() * h * 100.0;
-        let Some(expected) = info.try_inverse() else {
-            unreachable!()
-        };
+        let Some(expected) = info.try_inverse() else { unreachable!() };
         assert!((f.p() - expected).abs().max() < 1e-14);
         assert_eq!(f.fallbacks(), 0);
         // The unmeasured velocities have P⁻⁻¹ − θ = 1/0.8 − 0.5 > 0; with θ = 2 it fails.
-        let s = FilterSettings {
-            theta: 2.0,
-            ..settings()
-        };
-        let Ok(mut f) = LinearHinfFilter::new(s, Vec4::zeros(), p0) else {
-            unreachable!()
-        };
+        let s = FilterSettings { theta: 2.0, ..settings() };
+        let Ok(mut f) = LinearHinfFilter::new(s, Vec4::zeros(), p0) else { unreachable!() };
         assert_eq!(f.update(&Vec2::new(0.1, 0.2)), Ok(UpdateKind::Fallback));
         assert_eq!(f.fallbacks(), 1);
-        let Ok(mut kalman) = LinearHinfFilter::new(settings(), Vec4::zeros(), p0) else {
-            unreachable!()
-        };
-        let Ok(_) = kalman.update(&Vec2::new(0.1, 0.2)) else {
-            unreachable!()
-        };
+        let Ok(mut kalman) = LinearHinfFilter::new(settings(), Vec4::zeros(), p0) else { unreachable!() };
+        let Ok(_) = kalman.update(&Vec2::new(0.1, 0.2)) else { unreachable!() };
         assert_eq!(f.x(), kalman.x());
     }
 
     #[test]
     fn non_finite_measurement_keeps_the_prediction() {
-        let Ok(mut f) =
-            LinearHinfFilter::new(settings(), Vec4::new(1.0, 2.0, 3.0, 4.0), Mat4::identity())
-        else {
+        let Ok(mut f) = LinearHinfFilter::new(settings(), Vec4::new(1.0, 2.0, 3.0, 4.0), Mat4::identity()) else {
             unreachable!()
         };
-        assert_eq!(
-            f.update(&Vec2::new(f64::NAN, 0.0)),
-            Err(FilterError::NonFiniteMeasurement)
-        );
+        assert_eq!(f.update(&Vec2::new(f64::NAN, 0.0)), Err(FilterError::NonFiniteMeasurement));
         assert_eq!(*f.x(), Vec4::new(1.0, 2.0, 3.0, 4.0));
         assert_eq!(*f.p(), Mat4::identity());
     }
@@ -519,33 +432,16 @@ mod tests {
         let mut q = Mat4::identity();
         q[(0, 0)] = -1.0;
         let bad = FilterSettings { q, ..settings() };
-        assert_eq!(
-            bad.validated().map_err(|e| (e.field, e.value)),
-            Err(("Q", -1.0))
-        );
-        let bad = FilterSettings {
-            r: Mat2::new(1.0, 2.0, 2.0, 1.0),
-            ..settings()
-        };
-        assert_eq!(
-            bad.validated().map_err(|e| (e.field, e.value)),
-            Err(("R", -1.0))
-        );
-        let bad = FilterSettings {
-            theta: -0.1,
-            ..settings()
-        };
+        assert_eq!(bad.validated().map_err(|e| (e.field, e.value)), Err(("Q", -1.0)));
+        let bad = FilterSettings { r: Mat2::new(1.0, 2.0, 2.0, 1.0), ..settings() };
+        assert_eq!(bad.validated().map_err(|e| (e.field, e.value)), Err(("R", -1.0)));
+        let bad = FilterSettings { theta: -0.1, ..settings() };
         assert_eq!(bad.validated().map_err(|e| e.field), Err("theta"));
         let mut w = Mat4::identity();
         w[(0, 1)] = 0.5;
         let bad = FilterSettings { w, ..settings() };
-        assert_eq!(
-            bad.validated().map_err(|e| (e.field, e.value)),
-            Err(("W", 0.5))
-        );
-        let Ok(m) = Exoskeleton::new(ExoParams::adult_default()) else {
-            unreachable!()
-        };
+        assert_eq!(bad.validated().map_err(|e| (e.field, e.value)), Err(("W", 0.5)));
+        let Ok(m) = Exoskeleton::new(ExoParams::adult_default()) else { unreachable!() };
         let err = HinfKalmanFilter::new(m, 0.0, 4, settings(), Vec4::zeros(), Mat4::identity());
         assert_eq!(err.map_err(|e| e.field), Err("dt"));
     }
@@ -553,23 +449,17 @@ mod tests {
     #[test]
     fn nonlinear_filter_recovers_the_velocities() {
         // Free swing of the leg from rest at θ = (0.6, 0.9) rad, angles measured exactly.
-        let Ok(m) = Exoskeleton::new(ExoParams::adult_default()) else {
-            unreachable!()
-        };
+        let Ok(m) = Exoskeleton::new(ExoParams::adult_default()) else { unreachable!() };
         let dt = 1e-3;
         let s = FilterSettings::new(Mat4::identity() * 1e-8, Mat2::identity() * 1e-8);
-        let Ok(mut f) = HinfKalmanFilter::new(m, dt, 4, s, Vec4::zeros(), Mat4::identity()) else {
-            unreachable!()
-        };
+        let Ok(mut f) = HinfKalmanFilter::new(m, dt, 4, s, Vec4::zeros(), Mat4::identity()) else { unreachable!() };
         let mut x = Vec4::new(0.6, 0.0, 0.9, 0.0);
         StateEstimator::reset(&mut f, &Vec4::new(0.6, 0.5, 0.9, -0.5));
         let (mut est, mut measured) = (Vec4::zeros(), x);
         for _ in 0..300 {
             est = StateEstimator::update(&mut f, &Vec2::new(x[0], x[2]), &Vec2::zeros());
             measured = x;
-            let Ok(next) = plant::step(&m, &x, &Vec2::zeros(), &Vec2::zeros(), dt, 4) else {
-                unreachable!()
-            };
+            let Ok(next) = plant::step(&m, &x, &Vec2::zeros(), &Vec2::zeros(), dt, 4) else { unreachable!() };
             x = next;
         }
         assert_eq!(f.status(), EstimatorStatus::Ok);

@@ -11,6 +11,7 @@ pub mod baselines;
 pub mod control;
 pub mod filter;
 pub mod hinf;
+pub mod lifecycle;
 pub mod model;
 pub mod params;
 pub mod plant;

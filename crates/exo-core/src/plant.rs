@@ -13,14 +13,7 @@ use crate::types::{Mat4, Mat4x2, Vec2, Vec4};
 ///
 /// Fails with [`ModelError::NonFinite`] for a non-finite `x`, `u`, `d` or `dt`, or when the
 /// result overflows.
-pub fn step(
-    model: &Exoskeleton,
-    x: &Vec4,
-    u: &Vec2,
-    d: &Vec2,
-    dt: f64,
-    substeps: u32,
-) -> Result<Vec4, ModelError> {
+pub fn step(model: &Exoskeleton, x: &Vec4, u: &Vec2, d: &Vec2, dt: f64, substeps: u32) -> Result<Vec4, ModelError> {
     if !dt.is_finite() {
         return Err(ModelError::NonFinite);
     }
@@ -44,15 +37,7 @@ pub fn step(
 
 /// Coefficients cⱼ = (2q − j)! q! / ((2q)! j! (q − j)!) of the diagonal Padé approximant of
 /// degree q = 6 of eˣ: N(X) = Σ cⱼ Xʲ, D(X) = N(−X).
-const PADE6: [f64; 7] = [
-    1.0,
-    0.5,
-    5.0 / 44.0,
-    1.0 / 66.0,
-    1.0 / 792.0,
-    1.0 / 15840.0,
-    1.0 / 665_280.0,
-];
+const PADE6: [f64; 7] = [1.0, 0.5, 5.0 / 44.0, 1.0 / 66.0, 1.0 / 792.0, 1.0 / 15840.0, 1.0 / 665_280.0];
 
 /// e^A by scaling and squaring with the [6/6] Padé approximant (Golub & Van Loan, *Matrix
 /// Computations*, alg. 9.3.1): A is scaled by 2⁻ˢ until ‖A/2ˢ‖∞ ≤ ½, then
@@ -66,10 +51,7 @@ const PADE6: [f64; 7] = [
 /// overflowing result; the denominator D(X) is always invertible since ‖D(X) − I‖∞ < 1 for
 /// ‖X‖∞ ≤ ½.
 pub fn expm<const N: usize>(a: &SMatrix<f64, N, N>) -> Result<SMatrix<f64, N, N>, ModelError> {
-    let norm = a
-        .row_iter()
-        .map(|r| r.iter().map(|v| v.abs()).sum::<f64>())
-        .fold(0.0, f64::max);
+    let norm = a.row_iter().map(|r| r.iter().map(|v| v.abs()).sum::<f64>()).fold(0.0, f64::max);
     if !norm.is_finite() {
         return Err(ModelError::NonFinite);
     }
@@ -105,10 +87,7 @@ pub fn zero_order_hold(a: &Mat4, b: &Mat4x2, dt: f64) -> Result<(Mat4, Mat4x2), 
     aug.fixed_view_mut::<4, 4>(0, 0).copy_from(&(a * dt));
     aug.fixed_view_mut::<4, 2>(0, 4).copy_from(&(b * dt));
     let e = expm(&aug)?;
-    Ok((
-        e.fixed_view::<4, 4>(0, 0).into_owned(),
-        e.fixed_view::<4, 2>(0, 4).into_owned(),
-    ))
+    Ok((e.fixed_view::<4, 4>(0, 0).into_owned(), e.fixed_view::<4, 2>(0, 4).into_owned()))
 }
 
 #[cfg(test)]
@@ -128,25 +107,14 @@ mod tests {
         let m = model();
         let x0 = Vec4::new(0.8, -1.0, 1.2, 2.0);
         let (u, d) = (Vec2::new(5.0, -3.0), Vec2::new(1.0, 0.5));
-        let Ok(coarse) = step(&m, &x0, &u, &d, 1e-3, 4) else {
-            unreachable!()
-        };
+        let Ok(coarse) = step(&m, &x0, &u, &d, 1e-3, 4) else { unreachable!() };
         // Reference: the same interval in 4000 RK4 steps (error ~1e-20, at rounding level).
-        let Ok(fine) = step(&m, &x0, &u, &d, 1e-3, 4000) else {
-            unreachable!()
-        };
+        let Ok(fine) = step(&m, &x0, &u, &d, 1e-3, 4000) else { unreachable!() };
         let err = (coarse - fine).norm();
         assert!(err < 1e-13, "{err:e}");
         // Fourth order: halving the substep divides the error by about 2⁴ (checked on 50 ms).
-        let Ok(ref50) = step(&m, &x0, &u, &d, 0.05, 4000) else {
-            unreachable!()
-        };
-        let (Ok(a), Ok(b)) = (
-            step(&m, &x0, &u, &d, 0.05, 5),
-            step(&m, &x0, &u, &d, 0.05, 10),
-        ) else {
-            unreachable!()
-        };
+        let Ok(ref50) = step(&m, &x0, &u, &d, 0.05, 4000) else { unreachable!() };
+        let (Ok(a), Ok(b)) = (step(&m, &x0, &u, &d, 0.05, 5), step(&m, &x0, &u, &d, 0.05, 10)) else { unreachable!() };
         let ratio = (a - ref50).norm() / (b - ref50).norm();
         assert!((12.0..20.0).contains(&ratio), "{ratio}");
     }
@@ -156,14 +124,8 @@ mod tests {
         let m = model();
         let x = Vec4::zeros();
         let nan = Vec2::new(f64::NAN, 0.0);
-        assert_eq!(
-            step(&m, &x, &Vec2::zeros(), &nan, 1e-3, 4),
-            Err(ModelError::NonFinite)
-        );
-        assert_eq!(
-            step(&m, &x, &Vec2::zeros(), &Vec2::zeros(), f64::INFINITY, 4),
-            Err(ModelError::NonFinite)
-        );
+        assert_eq!(step(&m, &x, &Vec2::zeros(), &nan, 1e-3, 4), Err(ModelError::NonFinite));
+        assert_eq!(step(&m, &x, &Vec2::zeros(), &Vec2::zeros(), f64::INFINITY, 4), Err(ModelError::NonFinite));
     }
 
     #[test]
@@ -172,13 +134,8 @@ mod tests {
         for w in [1e-3, 0.3, 3.0] {
             let a = nalgebra::Matrix2::new(0.0, w, -w, 0.0);
             let Ok(e) = expm(&a) else { unreachable!() };
-            let exact =
-                nalgebra::Matrix2::new(libm::cos(w), libm::sin(w), -libm::sin(w), libm::cos(w));
-            assert!(
-                (e - exact).abs().max() < 4e-16 * (1.0 + w),
-                "w = {w}: {:e}",
-                (e - exact).abs().max()
-            );
+            let exact = nalgebra::Matrix2::new(libm::cos(w), libm::sin(w), -libm::sin(w), libm::cos(w));
+            assert!((e - exact).abs().max() < 4e-16 * (1.0 + w), "w = {w}: {:e}", (e - exact).abs().max());
         }
     }
 
@@ -197,10 +154,7 @@ mod tests {
         let exact = Mat4::identity() + a + a2 / 2.0 + a2 * a / 6.0;
         let Ok(e) = expm(&a) else { unreachable!() };
         assert!((e - exact).abs().max() < 1e-14 * exact.abs().max());
-        assert_eq!(
-            expm(&Mat4::from_element(f64::NAN)),
-            Err(ModelError::NonFinite)
-        );
+        assert_eq!(expm(&Mat4::from_element(f64::NAN)), Err(ModelError::NonFinite));
     }
 
     #[test]
@@ -211,12 +165,8 @@ mod tests {
         let mut b = Mat4x2::zeros();
         b[(1, 0)] = 1.0;
         let dt = 0.01;
-        let Ok((phi, gamma)) = zero_order_hold(&a, &b, dt) else {
-            unreachable!()
-        };
+        let Ok((phi, gamma)) = zero_order_hold(&a, &b, dt) else { unreachable!() };
         assert!((phi[(0, 1)] - dt).abs() < 1e-17 && (phi[(0, 0)] - 1.0).abs() < 1e-16);
-        assert!(
-            (gamma[(0, 0)] - dt * dt / 2.0).abs() < 1e-18 && (gamma[(1, 0)] - dt).abs() < 1e-17
-        );
+        assert!((gamma[(0, 0)] - dt * dt / 2.0).abs() < 1e-18 && (gamma[(1, 0)] - dt).abs() < 1e-17);
     }
 }

@@ -9,17 +9,10 @@ use crate::params::ParamError;
 use crate::types::Vec2;
 
 fn invalid(field: &'static str, value: f64, allowed: &'static str) -> ParamError {
-    ParamError {
-        field,
-        value,
-        allowed,
-    }
+    ParamError { field, value, allowed }
 }
 
-fn check_finite(
-    field: &'static str,
-    values: impl IntoIterator<Item = f64>,
-) -> Result<(), ParamError> {
+fn check_finite(field: &'static str, values: impl IntoIterator<Item = f64>) -> Result<(), ParamError> {
     match values.into_iter().find(|v| !v.is_finite()) {
         Some(bad) => Err(invalid(field, bad, "finite")),
         None => Ok(()),
@@ -32,10 +25,7 @@ pub struct Constant(pub Vec2);
 
 impl Trajectory for Constant {
     fn at(&self, _t: f64) -> RefPoint {
-        RefPoint {
-            q: self.0,
-            ..RefPoint::default()
-        }
+        RefPoint { q: self.0, ..RefPoint::default() }
     }
 }
 
@@ -63,19 +53,12 @@ impl<'a> MinJerkSteps<'a> {
         check_finite("q0", q0.iter().copied())?;
         let mut previous_end = f64::NEG_INFINITY;
         for s in segments {
-            check_finite(
-                "segment",
-                [s.t_start, s.duration, s.q_target[0], s.q_target[1]],
-            )?;
+            check_finite("segment", [s.t_start, s.duration, s.q_target[0], s.q_target[1]])?;
             if s.duration <= 0.0 {
                 return Err(invalid("segment.duration", s.duration, "> 0"));
             }
             if s.t_start < previous_end {
-                return Err(invalid(
-                    "segment.t_start",
-                    s.t_start,
-                    ">= the end of the previous segment",
-                ));
+                return Err(invalid("segment.t_start", s.t_start, ">= the end of the previous segment"));
             }
             previous_end = s.t_start + s.duration;
         }
@@ -88,34 +71,20 @@ impl Trajectory for MinJerkSteps<'_> {
         // Index of the last move started at t (none: before the first).
         let started = self.segments.partition_point(|s| s.t_start <= t);
         let Some(i) = started.checked_sub(1) else {
-            return RefPoint {
-                q: self.q0,
-                ..RefPoint::default()
-            };
+            return RefPoint { q: self.q0, ..RefPoint::default() };
         };
         let s = &self.segments[i];
         let tau = (t - s.t_start) / s.duration;
         if tau >= 1.0 {
-            return RefPoint {
-                q: s.q_target,
-                ..RefPoint::default()
-            };
+            return RefPoint { q: s.q_target, ..RefPoint::default() };
         }
-        let from = if i == 0 {
-            self.q0
-        } else {
-            self.segments[i - 1].q_target
-        };
+        let from = if i == 0 { self.q0 } else { self.segments[i - 1].q_target };
         let delta = s.q_target - from;
         let (t2, t3) = (tau * tau, tau * tau * tau);
         let shape = t3 * (10.0 - 15.0 * tau + 6.0 * t2);
         let rate = 30.0 * t2 * (1.0 - tau) * (1.0 - tau) / s.duration;
         let accel = 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau) / (s.duration * s.duration);
-        RefPoint {
-            q: from + delta * shape,
-            dq: delta * rate,
-            ddq: delta * accel,
-        }
+        RefPoint { q: from + delta * shape, dq: delta * rate, ddq: delta * accel }
     }
 }
 
@@ -150,10 +119,7 @@ impl<'a> Multisine<'a> {
 
 impl Trajectory for Multisine<'_> {
     fn at(&self, t: f64) -> RefPoint {
-        let mut p = RefPoint {
-            q: self.offset,
-            ..RefPoint::default()
-        };
+        let mut p = RefPoint { q: self.offset, ..RefPoint::default() };
         for (j, sines) in self.components.iter().enumerate() {
             for s in sines.iter() {
                 let w = 2.0 * core::f64::consts::PI * s.frequency_hz;
@@ -186,11 +152,7 @@ fn check_knots(t: &[f64], end: SplineEnd) -> Result<(), ParamError> {
         SplineEnd::Periodic => 4,
     };
     if t.len() < needed {
-        return Err(invalid(
-            "t",
-            t.len() as f64,
-            "at least 2 knots (natural) or 4 (periodic)",
-        ));
+        return Err(invalid("t", t.len() as f64, "at least 2 knots (natural) or 4 (periodic)"));
     }
     check_finite("t", t.iter().copied())?;
     match t.windows(2).find(|w| w[1] <= w[0]) {
@@ -237,18 +199,10 @@ pub fn spline_second_derivatives(
     let n = t.len();
     check_knots(t, end)?;
     if y.len() != n || m.len() != n {
-        return Err(invalid(
-            "y",
-            y.len() as f64,
-            "one value (and one output slot) per knot",
-        ));
+        return Err(invalid("y", y.len() as f64, "one value (and one output slot) per knot"));
     }
     if scratch.len() < 2 * n {
-        return Err(invalid(
-            "scratch",
-            scratch.len() as f64,
-            ">= 2 * (number of knots)",
-        ));
+        return Err(invalid("scratch", scratch.len() as f64, ">= 2 * (number of knots)"));
     }
     check_finite("y", y.iter().copied())?;
     let (cp, z) = scratch.split_at_mut(n);
@@ -268,11 +222,7 @@ pub fn spline_second_derivatives(
         SplineEnd::Periodic => {
             let scale = y.iter().fold(1.0_f64, |s, v| s.max(v.abs()));
             if (y[0] - y[n - 1]).abs() > CLOSURE_TOL * scale {
-                return Err(invalid(
-                    "y",
-                    y[n - 1] - y[0],
-                    "y[last] == y[0] for a periodic spline",
-                ));
+                return Err(invalid("y", y[n - 1] - y[0], "y[last] == y[0] for a periodic spline"));
             }
             // Unknowns M₀ … M_{p−1}, p = n − 1, cyclic: knot −1 is knot p − 1.
             let p = n - 1;
@@ -326,12 +276,7 @@ pub struct CubicSpline<'a> {
 
 impl<'a> CubicSpline<'a> {
     /// Checks the knots and that every slice has one finite value per knot.
-    pub fn new(
-        t: &'a [f64],
-        y: [&'a [f64]; 2],
-        m: [&'a [f64]; 2],
-        end: SplineEnd,
-    ) -> Result<Self, ParamError> {
+    pub fn new(t: &'a [f64], y: [&'a [f64]; 2], m: [&'a [f64]; 2], end: SplineEnd) -> Result<Self, ParamError> {
         check_knots(t, end)?;
         for s in y.iter().chain(m.iter()) {
             if s.len() != t.len() {
@@ -350,8 +295,7 @@ impl<'a> CubicSpline<'a> {
         let q = (m[i] * a * a * a + m[i + 1] * b * b * b) / (6.0 * h)
             + (y[i] / h - m[i] * h / 6.0) * a
             + (y[i + 1] / h - m[i + 1] * h / 6.0) * b;
-        let dq = (m[i + 1] * b * b - m[i] * a * a) / (2.0 * h) + (y[i + 1] - y[i]) / h
-            - (m[i + 1] - m[i]) * h / 6.0;
+        let dq = (m[i + 1] * b * b - m[i] * a * a) / (2.0 * h) + (y[i + 1] - y[i]) / h - (m[i + 1] - m[i]) * h / 6.0;
         let ddq = (m[i] * a + m[i + 1] * b) / h;
         (q, dq, ddq)
     }
@@ -382,10 +326,7 @@ impl Trajectory for CubicSpline<'_> {
 impl CubicSpline<'_> {
     /// The knot value `k` held with zero derivatives (natural ends, outside the span).
     fn hold(&self, k: usize) -> RefPoint {
-        RefPoint {
-            q: Vec2::new(self.y[0][k], self.y[1][k]),
-            ..RefPoint::default()
-        }
+        RefPoint { q: Vec2::new(self.y[0][k], self.y[1][k]), ..RefPoint::default() }
     }
 }
 
@@ -395,29 +336,16 @@ mod tests {
 
     fn splines(end: SplineEnd, t: &[f64], y: &[f64], m: &mut [f64]) {
         let mut scratch = [0.0; 64];
-        assert_eq!(
-            spline_second_derivatives(t, y, end, m, &mut scratch),
-            Ok(())
-        );
+        assert_eq!(spline_second_derivatives(t, y, end, m, &mut scratch), Ok(()));
     }
 
     #[test]
     fn min_jerk_boundary_conditions() {
         let segs = [
-            MinJerkSegment {
-                t_start: 0.5,
-                duration: 1.0,
-                q_target: Vec2::new(1.0, -0.5),
-            },
-            MinJerkSegment {
-                t_start: 2.0,
-                duration: 0.5,
-                q_target: Vec2::new(0.2, 0.3),
-            },
+            MinJerkSegment { t_start: 0.5, duration: 1.0, q_target: Vec2::new(1.0, -0.5) },
+            MinJerkSegment { t_start: 2.0, duration: 0.5, q_target: Vec2::new(0.2, 0.3) },
         ];
-        let Ok(traj) = MinJerkSteps::new(Vec2::new(0.1, 0.1), &segs) else {
-            unreachable!()
-        };
+        let Ok(traj) = MinJerkSteps::new(Vec2::new(0.1, 0.1), &segs) else { unreachable!() };
         assert_eq!(traj.at(0.0).q, Vec2::new(0.1, 0.1));
         for (t, q) in [
             (0.5, Vec2::new(0.1, 0.1)),
@@ -426,10 +354,7 @@ mod tests {
             (2.5, Vec2::new(0.2, 0.3)),
         ] {
             let p = traj.at(t);
-            assert!(
-                (p.q - q).norm() < 1e-15 && p.dq.norm() < 1e-15 && p.ddq.norm() < 1e-12,
-                "t = {t}"
-            );
+            assert!((p.q - q).norm() < 1e-15 && p.dq.norm() < 1e-15 && p.ddq.norm() < 1e-12, "t = {t}");
         }
         // Midpoint: half-way, peak speed 15/8 Δ/T, zero acceleration.
         let mid = traj.at(1.0);
@@ -440,36 +365,17 @@ mod tests {
         let (a, b, c) = (traj.at(0.8 - e), traj.at(0.8), traj.at(0.8 + e));
         assert!(((c.q - a.q) / (2.0 * e) - b.dq).norm() < 1e-8);
         assert!(((c.dq - a.dq) / (2.0 * e) - b.ddq).norm() < 1e-7);
-        let overlap = [
-            segs[0],
-            MinJerkSegment {
-                t_start: 1.0,
-                ..segs[1]
-            },
-        ];
-        assert_eq!(
-            MinJerkSteps::new(Vec2::zeros(), &overlap).map_err(|e| e.field),
-            Err("segment.t_start")
-        );
+        let overlap = [segs[0], MinJerkSegment { t_start: 1.0, ..segs[1] }];
+        assert_eq!(MinJerkSteps::new(Vec2::zeros(), &overlap).map_err(|e| e.field), Err("segment.t_start"));
     }
 
     #[test]
     fn multisine_sums_components() {
         let hip = [
-            Sine {
-                amplitude: 0.2,
-                frequency_hz: 1.0,
-                phase: 0.0,
-            },
-            Sine {
-                amplitude: 0.1,
-                frequency_hz: 3.0,
-                phase: 0.5,
-            },
+            Sine { amplitude: 0.2, frequency_hz: 1.0, phase: 0.0 },
+            Sine { amplitude: 0.1, frequency_hz: 3.0, phase: 0.5 },
         ];
-        let Ok(traj) = Multisine::new(Vec2::new(0.3, 0.4), [&hip, &[]]) else {
-            unreachable!()
-        };
+        let Ok(traj) = Multisine::new(Vec2::new(0.3, 0.4), [&hip, &[]]) else { unreachable!() };
         let t = 0.37;
         let w = 2.0 * core::f64::consts::PI;
         let expected = 0.3 + 0.2 * libm::sin(w * t) + 0.1 * libm::sin(3.0 * w * t + 0.5);
@@ -485,9 +391,7 @@ mod tests {
         let y = [0.0, 0.4, -0.2, 0.1, 0.9, 0.5];
         let mut m = [0.0; 6];
         splines(SplineEnd::Natural, &t, &y, &mut m);
-        let Ok(s) = CubicSpline::new(&t, [&y, &y], [&m, &m], SplineEnd::Natural) else {
-            unreachable!()
-        };
+        let Ok(s) = CubicSpline::new(&t, [&y, &y], [&m, &m], SplineEnd::Natural) else { unreachable!() };
         for (i, (&ti, &yi)) in t.iter().zip(y.iter()).enumerate() {
             assert!((s.at(ti).q[0] - yi).abs() < 1e-15, "knot {i}");
         }
@@ -519,15 +423,11 @@ mod tests {
         y[n - 1] = y[0];
         let mut m = [0.0; 9];
         splines(SplineEnd::Periodic, &t, &y, &mut m);
-        let Ok(s) = CubicSpline::new(&t, [&y, &y], [&m, &m], SplineEnd::Periodic) else {
-            unreachable!()
-        };
+        let Ok(s) = CubicSpline::new(&t, [&y, &y], [&m, &m], SplineEnd::Periodic) else { unreachable!() };
         let e = 1e-9;
         let (l, r) = (s.at(2.0 - e), s.at(2.0 + e));
         assert!(
-            (l.q[0] - r.q[0]).abs() < 1e-8
-                && (l.dq[0] - r.dq[0]).abs() < 1e-7
-                && (l.ddq[0] - r.ddq[0]).abs() < 1e-6
+            (l.q[0] - r.q[0]).abs() < 1e-8 && (l.dq[0] - r.dq[0]).abs() < 1e-7 && (l.ddq[0] - r.ddq[0]).abs() < 1e-6
         );
         // One period later (or earlier) the same point.
         let (a, b) = (s.at(0.37), s.at(0.37 + 6.0));

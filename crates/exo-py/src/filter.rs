@@ -35,12 +35,7 @@ pub fn estimator_status_code(s: EstimatorStatus) -> u8 {
 }
 
 /// Names of the estimator status codes (index = code).
-pub const ESTIMATOR_STATUS_NAMES: [&str; 4] = [
-    "ok",
-    "bound_fallback",
-    "measurement_rejected",
-    "prediction_failed",
-];
+pub const ESTIMATOR_STATUS_NAMES: [&str; 4] = ["ok", "bound_fallback", "measurement_rejected", "prediction_failed"];
 
 /// Settings, initial estimate and covariance from the Python arguments (defaults: θ = 0,
 /// W = I, H picks θ1 and θ2, x0 = 0, P0 = I).
@@ -69,8 +64,8 @@ fn read_settings(
 /// measurement update D = [I − θWP⁻ + HᵀR⁻¹HP⁻]⁻¹, K = P⁻DHᵀR⁻¹; time update through the
 /// nonlinear model (RK4, `substeps`) and F = e^{A dt} of the linearization at (x̂, u).
 /// When the existence condition P⁻⁻¹ − θW + HᵀR⁻¹H ≻ 0 fails, that update uses θ = 0 and
-/// `fallbacks` counts it. Used by `simulate` as the estimator (a copy; this object is not
-/// changed by a simulation).
+/// `fallbacks` counts it. Used by `simulate` as the estimator: a copy, reset to the run's
+/// `x_hat0` (default its x0) and P0, so this object is not changed by a simulation.
 #[pyclass(name = "HinfKalmanFilter", module = "exohinf")]
 #[derive(Clone)]
 pub struct PyHinfKalmanFilter(pub HinfKalmanFilter);
@@ -94,9 +89,7 @@ impl PyHinfKalmanFilter {
         substeps: u32,
     ) -> PyResult<Self> {
         let (s, x0, p0) = read_settings(Q, R, theta, W, H, x0, P0)?;
-        HinfKalmanFilter::new(model.0, dt, substeps, s, x0, p0)
-            .map(Self)
-            .map_err(parameter_error)
+        HinfKalmanFilter::new(model.0, dt, substeps, s, x0, p0).map(Self).map_err(parameter_error)
     }
 
     /// Time update with the torque `u` held over one sample.
@@ -168,12 +161,7 @@ impl PyHinfKalmanFilter {
     }
 
     fn __repr__(&self) -> String {
-        format!(
-            "HinfKalmanFilter(dt={}, theta={}, fallbacks={})",
-            self.0.dt(),
-            self.theta(),
-            self.fallbacks()
-        )
+        format!("HinfKalmanFilter(dt={}, theta={}, fallbacks={})", self.0.dt(), self.theta(), self.fallbacks())
     }
 }
 
@@ -215,9 +203,7 @@ impl PyLinearHinfFilter {
     #[pyo3(signature = (u = None))]
     fn predict(&mut self, u: Option<&Bound<'_, PyAny>>) -> PyResult<()> {
         let u = u.map_or(Ok(Vec2::zeros()), |u| fixed(u, "u"))?;
-        self.core
-            .predict(&self.f, &self.g, &u)
-            .map_err(filter_error)
+        self.core.predict(&self.f, &self.g, &u).map_err(filter_error)
     }
 
     /// Measurement update; returns "nominal" or "fallback".
@@ -242,29 +228,19 @@ impl PyLinearHinfFilter {
     }
 
     fn __repr__(&self) -> String {
-        format!(
-            "LinearHinfFilter(theta={}, fallbacks={})",
-            self.core.settings().theta,
-            self.core.fallbacks()
-        )
+        format!("LinearHinfFilter(theta={}, fallbacks={})", self.core.settings().theta, self.core.fallbacks())
     }
 }
 
 /// A fresh copy of the estimator behind `obj` and its sample period, for one simulation run.
-pub fn estimator_from_py(
-    obj: &Bound<'_, PyAny>,
-) -> PyResult<(Box<dyn StateEstimator + Send>, f64)> {
+pub fn estimator_from_py(obj: &Bound<'_, PyAny>) -> PyResult<(Box<dyn StateEstimator + Send>, f64)> {
     match obj.cast::<PyHinfKalmanFilter>() {
         Ok(f) => {
             let filter = f.borrow().0;
             Ok((Box::new(filter), filter.dt()))
         }
-        Err(_) => Err(error(
-            Kind::Input,
-            format!(
-                "estimator: expected a HinfKalmanFilter, got {}",
-                obj.get_type().name()?
-            ),
-        )),
+        Err(_) => {
+            Err(error(Kind::Input, format!("estimator: expected a HinfKalmanFilter, got {}", obj.get_type().name()?)))
+        }
     }
 }

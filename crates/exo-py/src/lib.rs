@@ -8,6 +8,7 @@ mod convert;
 mod errors;
 mod filter;
 mod model;
+mod rt;
 mod sim;
 
 #[pymodule]
@@ -18,5 +19,6 @@ fn _exohinf(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<filter::PyHinfKalmanFilter>()?;
     m.add_class::<filter::PyLinearHinfFilter>()?;
     sim::register(m)?;
+    rt::register(m)?;
     Ok(())
 }

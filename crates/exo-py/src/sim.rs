@@ -4,8 +4,7 @@
 
 use exo_core::control::{ControlStatus, Trajectory};
 use exo_core::trajectory::{
-    spline_second_derivatives, Constant, CubicSpline, MinJerkSegment, MinJerkSteps, Multisine,
-    Sine, SplineEnd,
+    spline_second_derivatives, Constant, CubicSpline, MinJerkSegment, MinJerkSteps, Multisine, Sine, SplineEnd,
 };
 use exo_core::types::{Mat4, Vec2, Vec4};
 use exo_core::ParamError;
@@ -37,10 +36,7 @@ fn input_error(e: ParamError) -> PyErr {
 
 /// The value of a Python number or a 0-d array (a 1-element array is not a number here).
 fn scalar(obj: &Bound<'_, PyAny>) -> Option<f64> {
-    let zero_dim = obj
-        .getattr("ndim")
-        .and_then(|n| n.extract::<usize>())
-        .is_ok_and(|n| n == 0);
+    let zero_dim = obj.getattr("ndim").and_then(|n| n.extract::<usize>()).is_ok_and(|n| n == 0);
     if obj.is_instance_of::<PyFloat>() || obj.is_instance_of::<PyInt>() || zero_dim {
         obj.extract::<f64>().ok()
     } else {
@@ -63,19 +59,13 @@ fn joint_index(obj: &Bound<'_, PyAny>) -> Option<PyResult<usize>> {
         return Some(match s.to_str() {
             Ok("hip") => Ok(0),
             Ok("knee") => Ok(1),
-            _ => Err(error(
-                Kind::Input,
-                format!("joint: expected 'hip' or 'knee', got {s}"),
-            )),
+            _ => Err(error(Kind::Input, format!("joint: expected 'hip' or 'knee', got {s}"))),
         });
     }
     let i = obj.cast::<PyInt>().ok()?.extract::<i64>().ok()?;
     Some(match i {
         0 | 1 => Ok(i as usize),
-        _ => Err(error(
-            Kind::Input,
-            format!("joint: expected 0 (hip) or 1 (knee), got {i}"),
-        )),
+        _ => Err(error(Kind::Input, format!("joint: expected 0 (hip) or 1 (knee), got {i}"))),
     })
 }
 
@@ -88,15 +78,9 @@ fn joint_vector(obj: &Bound<'_, PyAny>, value: Option<f64>, what: &str) -> PyRes
             out[j?] = v;
             Ok(out)
         }
-        (Some(_), None) => Err(error(
-            Kind::Input,
-            format!("{what}: a joint was given without its value"),
-        )),
+        (Some(_), None) => Err(error(Kind::Input, format!("{what}: a joint was given without its value"))),
         (None, None) => fixed(obj, what),
-        (None, Some(_)) => Err(error(
-            Kind::Input,
-            format!("{what}: give either a joint and a value, or a (2,) array"),
-        )),
+        (None, Some(_)) => Err(error(Kind::Input, format!("{what}: give either a joint and a value, or a (2,) array"))),
     }
 }
 
@@ -104,20 +88,9 @@ fn joint_vector(obj: &Bound<'_, PyAny>, value: Option<f64>, what: &str) -> PyRes
 #[derive(Clone, Debug)]
 enum RefData {
     Constant(Vec2),
-    MinJerk {
-        q0: Vec2,
-        segments: Vec<MinJerkSegment>,
-    },
-    Multisine {
-        offset: Vec2,
-        sines: [Vec<Sine>; 2],
-    },
-    Spline {
-        t: Vec<f64>,
-        y: [Vec<f64>; 2],
-        m: [Vec<f64>; 2],
-        end: SplineEnd,
-    },
+    MinJerk { q0: Vec2, segments: Vec<MinJerkSegment> },
+    Multisine { offset: Vec2, sines: [Vec<Sine>; 2] },
+    Spline { t: Vec<f64>, y: [Vec<f64>; 2], m: [Vec<f64>; 2], end: SplineEnd },
 }
 
 impl RefData {
@@ -126,12 +99,8 @@ impl RefData {
         Ok(match self {
             Self::Constant(q) => f(&Constant(*q)),
             Self::MinJerk { q0, segments } => f(&MinJerkSteps::new(*q0, segments)?),
-            Self::Multisine { offset, sines } => {
-                f(&Multisine::new(*offset, [&sines[0], &sines[1]])?)
-            }
-            Self::Spline { t, y, m, end } => {
-                f(&CubicSpline::new(t, [&y[0], &y[1]], [&m[0], &m[1]], *end)?)
-            }
+            Self::Multisine { offset, sines } => f(&Multisine::new(*offset, [&sines[0], &sines[1]])?),
+            Self::Spline { t, y, m, end } => f(&CubicSpline::new(t, [&y[0], &y[1]], [&m[0], &m[1]], *end)?),
         })
     }
 }
@@ -186,13 +155,7 @@ impl PyReference {
                 q_target: Vec2::new(targets[2 * i], targets[2 * i + 1]),
             })
             .collect();
-        Self::checked(
-            RefData::MinJerk {
-                q0: fixed(q0, "q0")?,
-                segments,
-            },
-            parameter_error,
-        )
+        Self::checked(RefData::MinJerk { q0: fixed(q0, "q0")?, segments }, parameter_error)
     }
 
     /// q_j = offset_j + a_j sin(2π f_j t + φ_j): `amplitude` [rad], `frequency_hz`, `phase`
@@ -205,26 +168,11 @@ impl PyReference {
         phase: Option<&Bound<'_, PyAny>>,
         offset: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
-        let (a, f) = (
-            pair(amplitude, "amplitude")?,
-            pair(frequency_hz, "frequency_hz")?,
-        );
+        let (a, f) = (pair(amplitude, "amplitude")?, pair(frequency_hz, "frequency_hz")?);
         let phi = phase.map_or(Ok(Vec2::zeros()), |p| pair(p, "phase"))?;
         let offset = offset.map_or(Ok(Vec2::zeros()), |o| pair(o, "offset"))?;
-        let sine = |j: usize| {
-            vec![Sine {
-                amplitude: a[j],
-                frequency_hz: f[j],
-                phase: phi[j],
-            }]
-        };
-        Self::checked(
-            RefData::Multisine {
-                offset,
-                sines: [sine(0), sine(1)],
-            },
-            parameter_error,
-        )
+        let sine = |j: usize| vec![Sine { amplitude: a[j], frequency_hz: f[j], phase: phi[j] }];
+        Self::checked(RefData::Multisine { offset, sines: [sine(0), sine(1)] }, parameter_error)
     }
 
     /// q_j = offset_j + Σᵢ aᵢ sin(2π fᵢ t + φᵢ): `hip` and `knee` are arrays of shape (K, 3)
@@ -241,28 +189,14 @@ impl PyReference {
                 return Ok(Vec::new());
             };
             match matrix(obj, name)? {
-                (_, 3, v) => Ok(v
-                    .chunks_exact(3)
-                    .map(|c| Sine {
-                        amplitude: c[0],
-                        frequency_hz: c[1],
-                        phase: c[2],
-                    })
-                    .collect()),
-                (r, c, _) => Err(error(
-                    Kind::Input,
-                    format!("{name}: expected shape (K, 3), got ({r}, {c})"),
-                )),
+                (_, 3, v) => {
+                    Ok(v.chunks_exact(3).map(|c| Sine { amplitude: c[0], frequency_hz: c[1], phase: c[2] }).collect())
+                }
+                (r, c, _) => Err(error(Kind::Input, format!("{name}: expected shape (K, 3), got ({r}, {c})"))),
             }
         };
         let sines = [read(hip, "hip")?, read(knee, "knee")?];
-        Self::checked(
-            RefData::Multisine {
-                offset: pair(offset, "offset")?,
-                sines,
-            },
-            parameter_error,
-        )
+        Self::checked(RefData::Multisine { offset: pair(offset, "offset")?, sines }, parameter_error)
     }
 
     /// The C² cubic spline through samples `q` (N, 2) [rad] at times `t` (N,) [s], strictly
@@ -277,30 +211,15 @@ impl PyReference {
         if rows != t.len() || cols != 2 {
             return Err(error(
                 Kind::Input,
-                format!(
-                    "q: expected shape ({}, 2) to match t, got ({rows}, {cols})",
-                    t.len()
-                ),
+                format!("q: expected shape ({}, 2) to match t, got ({rows}, {cols})", t.len()),
             ));
         }
-        let end = if periodic {
-            SplineEnd::Periodic
-        } else {
-            SplineEnd::Natural
-        };
-        let y = [0, 1].map(|j| {
-            values
-                .iter()
-                .skip(j)
-                .step_by(2)
-                .copied()
-                .collect::<Vec<f64>>()
-        });
+        let end = if periodic { SplineEnd::Periodic } else { SplineEnd::Natural };
+        let y = [0, 1].map(|j| values.iter().skip(j).step_by(2).copied().collect::<Vec<f64>>());
         let mut scratch = vec![0.0; 2 * rows];
         let mut m = [vec![0.0; rows], vec![0.0; rows]];
         for j in 0..2 {
-            spline_second_derivatives(&t, &y[j], end, &mut m[j], &mut scratch)
-                .map_err(input_error)?;
+            spline_second_derivatives(&t, &y[j], end, &mut m[j], &mut scratch).map_err(input_error)?;
         }
         Self::checked(RefData::Spline { t, y, m, end }, input_error)
     }
@@ -308,22 +227,15 @@ impl PyReference {
     /// (q, q̇, q̈) at the times `t`: arrays of shape (N, 2) for t of shape (N,), (2,) for a
     /// number.
     #[allow(clippy::type_complexity)]
-    fn evaluate<'py>(
-        &self,
-        py: Python<'py>,
-        t: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, PyTuple>> {
+    fn evaluate<'py>(&self, py: Python<'py>, t: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyTuple>> {
         let number = scalar(t);
         let times = match number {
             Some(v) => vec![v],
             None => vector(t, "t")?,
         };
         let n = times.len();
-        let (mut q, mut dq, mut ddq) = (
-            Vec::with_capacity(2 * n),
-            Vec::with_capacity(2 * n),
-            Vec::with_capacity(2 * n),
-        );
+        let (mut q, mut dq, mut ddq) =
+            (Vec::with_capacity(2 * n), Vec::with_capacity(2 * n), Vec::with_capacity(2 * n));
         self.0
             .with(|traj| {
                 for &ti in &times {
@@ -351,14 +263,8 @@ impl PyReference {
             RefData::Constant(_) => "constant",
             RefData::MinJerk { .. } => "min_jerk",
             RefData::Multisine { .. } => "multisine",
-            RefData::Spline {
-                end: SplineEnd::Natural,
-                ..
-            } => "spline",
-            RefData::Spline {
-                end: SplineEnd::Periodic,
-                ..
-            } => "periodic_spline",
+            RefData::Spline { end: SplineEnd::Natural, .. } => "spline",
+            RefData::Spline { end: SplineEnd::Periodic, .. } => "periodic_spline",
         }
     }
 
@@ -368,18 +274,12 @@ impl PyReference {
             RefData::MinJerk { segments, .. } => {
                 format!("Reference(min_jerk, {} moves)", segments.len())
             }
-            RefData::Multisine { sines, .. } => format!(
-                "Reference(multisine, {} + {} sines)",
-                sines[0].len(),
-                sines[1].len()
-            ),
-            RefData::Spline { t, .. } => format!(
-                "Reference({}, {} knots on [{}, {}] s)",
-                self.kind(),
-                t.len(),
-                t[0],
-                t[t.len() - 1]
-            ),
+            RefData::Multisine { sines, .. } => {
+                format!("Reference(multisine, {} + {} sines)", sines[0].len(), sines[1].len())
+            }
+            RefData::Spline { t, .. } => {
+                format!("Reference({}, {} knots on [{}, {}] s)", self.kind(), t.len(), t[0], t[t.len() - 1])
+            }
         }
     }
 }
@@ -404,18 +304,9 @@ impl PyDisturbance {
     /// magnitude=5.0)` or `step([5.0, -2.0], 1.0)`.
     #[staticmethod]
     #[pyo3(signature = (joint_or_torques, t0 = 0.0, magnitude = None, t_end = f64::INFINITY))]
-    fn step(
-        joint_or_torques: &Bound<'_, PyAny>,
-        t0: f64,
-        magnitude: Option<f64>,
-        t_end: f64,
-    ) -> PyResult<Self> {
+    fn step(joint_or_torques: &Bound<'_, PyAny>, t0: f64, magnitude: Option<f64>, t_end: f64) -> PyResult<Self> {
         let torque = joint_vector(joint_or_torques, magnitude, "step")?;
-        Self::checked(Disturbance::Step {
-            torque,
-            t_start: t0,
-            t_end,
-        })
+        Self::checked(Disturbance::Step { torque, t_start: t0, t_end })
     }
 
     /// a sin(2π f (t − t0) + phase) from `t0` on: `sinusoid("knee", 2.0, amplitude=3.0)` or
@@ -430,40 +321,23 @@ impl PyDisturbance {
         t0: f64,
     ) -> PyResult<Self> {
         let amplitude = joint_vector(joint_or_amplitudes, amplitude, "sinusoid")?;
-        Self::checked(Disturbance::Sinusoid {
-            amplitude,
-            frequency_hz,
-            phase,
-            t_start: t0,
-        })
+        Self::checked(Disturbance::Sinusoid { amplitude, frequency_hz, phase, t_start: t0 })
     }
 
     /// A rectangular pulse of angular impulse `area` [N·m·s] on [t0, t0 + width):
     /// `impulse("hip", 0.5, area=2.0)` or `impulse([2.0, 0.0], 0.5, width=0.005)`.
     #[staticmethod]
     #[pyo3(signature = (joint_or_areas, t0, area = None, width = 0.01))]
-    fn impulse(
-        joint_or_areas: &Bound<'_, PyAny>,
-        t0: f64,
-        area: Option<f64>,
-        width: f64,
-    ) -> PyResult<Self> {
+    fn impulse(joint_or_areas: &Bound<'_, PyAny>, t0: f64, area: Option<f64>, width: f64) -> PyResult<Self> {
         let area = joint_vector(joint_or_areas, area, "impulse")?;
-        Self::checked(Disturbance::Impulse {
-            area,
-            t_start: t0,
-            width,
-        })
+        Self::checked(Disturbance::Impulse { area, t_start: t0, width })
     }
 
     /// Gaussian noise of standard deviation `std` [N·m] (number or (2,)) through a first-order
     /// low-pass of corner `cutoff_hz` (inf: white at the sample rate), seeded by `simulate`.
     #[staticmethod]
     fn noise(std: &Bound<'_, PyAny>, cutoff_hz: f64) -> PyResult<Self> {
-        Self::checked(Disturbance::Noise {
-            std: pair(std, "std")?,
-            cutoff_hz,
-        })
+        Self::checked(Disturbance::Noise { std: pair(std, "std")?, cutoff_hz })
     }
 
     fn __add__(&self, other: PyRef<'_, PyDisturbance>) -> Self {
@@ -484,44 +358,21 @@ fn columns<'py>(py: Python<'py>, r: SimResult) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("dt", r.dt)?;
     d.set_item("t", PyArray1::from_vec(py, r.t))?;
-    for (name, rows) in [
-        ("x", &r.x),
-        ("x_hat", &r.x_hat),
-        ("x_ref", &r.x_ref),
-        ("d_tilde", &r.d_tilde),
-    ] {
+    for (name, rows) in [("x", &r.x), ("x_hat", &r.x_hat), ("x_ref", &r.x_ref), ("d_tilde", &r.d_tilde)] {
         d.set_item(name, rows_out(py, n, 4, flat(rows))?)?;
     }
     for (name, rows) in [("u", &r.u), ("d", &r.d), ("y", &r.y)] {
         d.set_item(name, rows_out(py, n, 2, flat(rows))?)?;
     }
-    d.set_item(
-        "V",
-        PyArray1::from_iter(py, r.diagnostics.iter().map(|g| g.lyapunov)),
-    )?;
+    d.set_item("V", PyArray1::from_iter(py, r.diagnostics.iter().map(|g| g.lyapunov)))?;
     let diag = PyDict::new(py);
-    diag.set_item(
-        "residual",
-        PyArray1::from_iter(py, r.diagnostics.iter().map(|g| g.residual)),
-    )?;
-    diag.set_item(
-        "iterations",
-        PyArray1::from_iter(py, r.diagnostics.iter().map(|g| g.iterations)),
-    )?;
-    diag.set_item(
-        "path",
-        PyArray1::from_iter(py, r.diagnostics.iter().map(|g| g.path)),
-    )?;
-    diag.set_item(
-        "control_status",
-        PyArray1::from_iter(py, r.control_status.iter().map(|s| control_status_code(*s))),
-    )?;
+    diag.set_item("residual", PyArray1::from_iter(py, r.diagnostics.iter().map(|g| g.residual)))?;
+    diag.set_item("iterations", PyArray1::from_iter(py, r.diagnostics.iter().map(|g| g.iterations)))?;
+    diag.set_item("path", PyArray1::from_iter(py, r.diagnostics.iter().map(|g| g.path)))?;
+    diag.set_item("control_status", PyArray1::from_iter(py, r.control_status.iter().map(|s| control_status_code(*s))))?;
     diag.set_item(
         "estimator_status",
-        PyArray1::from_iter(
-            py,
-            r.estimator_status.iter().map(|s| estimator_status_code(*s)),
-        ),
+        PyArray1::from_iter(py, r.estimator_status.iter().map(|s| estimator_status_code(*s))),
     )?;
     d.set_item("diagnostics", diag)?;
     match r.outcome {
@@ -531,10 +382,7 @@ fn columns<'py>(py: Python<'py>, r: SimResult) -> PyResult<Bound<'py, PyDict>> {
         }
         Outcome::PlantFailed { t, error } => {
             d.set_item("outcome", "plant_failed")?;
-            d.set_item(
-                "failure",
-                format!("plant integration failed in the sample starting at t = {t} s: {error}"),
-            )?;
+            d.set_item("failure", format!("plant integration failed in the sample starting at t = {t} s: {error}"))?;
         }
     }
     Ok(d)
@@ -586,9 +434,7 @@ fn simulate<'py>(
     let data = reference.0.clone();
     let x0: Vec4 = match x0 {
         Some(x) => fixed(x, "x0")?,
-        None => data
-            .with(|traj| traj.at(0.0).state())
-            .map_err(parameter_error)?,
+        None => data.with(|traj| traj.at(0.0).state()).map_err(parameter_error)?,
     };
     let noise = noise_std.map_or(Ok(Vec2::zeros()), |s| pair(s, "noise_std"))?;
     let config = SimConfig {
@@ -605,9 +451,7 @@ fn simulate<'py>(
     let model = plant.0;
     let result = py.detach(move || {
         data.with(|traj| {
-            let estimator = estimator
-                .as_deref_mut()
-                .map(|e| e as &mut dyn exo_core::control::StateEstimator);
+            let estimator = estimator.as_deref_mut().map(|e| e as &mut dyn exo_core::control::StateEstimator);
             exo_sim::run(&model, controller.as_mut(), estimator, traj, &config)
         })
         .and_then(|r| r)
@@ -616,22 +460,11 @@ fn simulate<'py>(
 }
 
 /// Rows of an (N, C) array entry of `data` as fixed-size vectors.
-fn rows<const C: usize>(
-    data: &Bound<'_, PyDict>,
-    key: &str,
-) -> PyResult<Vec<nalgebra::SVector<f64, C>>> {
-    let obj = data
-        .get_item(key)?
-        .ok_or_else(|| error(Kind::Input, format!("result: missing column {key}")))?;
+fn rows<const C: usize>(data: &Bound<'_, PyDict>, key: &str) -> PyResult<Vec<nalgebra::SVector<f64, C>>> {
+    let obj = data.get_item(key)?.ok_or_else(|| error(Kind::Input, format!("result: missing column {key}")))?;
     match matrix(&obj, key)? {
-        (_, c, v) if c == C => Ok(v
-            .chunks_exact(C)
-            .map(nalgebra::SVector::<f64, C>::from_column_slice)
-            .collect()),
-        (r, c, _) => Err(error(
-            Kind::Input,
-            format!("{key}: expected shape (N, {C}), got ({r}, {c})"),
-        )),
+        (_, c, v) if c == C => Ok(v.chunks_exact(C).map(nalgebra::SVector::<f64, C>::from_column_slice).collect()),
+        (r, c, _) => Err(error(Kind::Input, format!("{key}: expected shape (N, {C}), got ({r}, {c})"))),
     }
 }
 
@@ -646,10 +479,7 @@ fn tracking_metrics<'py>(
     Q: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let q: Mat4 = Q.map_or(Ok(Mat4::identity()), |q| fixed(q, "Q"))?;
-    let dt: f64 = data
-        .get_item("dt")?
-        .ok_or_else(|| error(Kind::Input, "result: missing dt"))?
-        .extract()?;
+    let dt: f64 = data.get_item("dt")?.ok_or_else(|| error(Kind::Input, "result: missing dt"))?.extract()?;
     let m = Tracking::compute(
         dt,
         &rows::<4>(data, "x")?,
@@ -686,13 +516,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyDisturbance>()?;
     m.add_function(wrap_pyfunction!(simulate, m)?)?;
     m.add_function(wrap_pyfunction!(tracking_metrics, m)?)?;
-    m.add(
-        "CONTROL_STATUS_NAMES",
-        PyTuple::new(m.py(), CONTROL_STATUS_NAMES)?,
-    )?;
-    m.add(
-        "ESTIMATOR_STATUS_NAMES",
-        PyTuple::new(m.py(), ESTIMATOR_STATUS_NAMES)?,
-    )?;
+    m.add("CONTROL_STATUS_NAMES", PyTuple::new(m.py(), CONTROL_STATUS_NAMES)?)?;
+    m.add("ESTIMATOR_STATUS_NAMES", PyTuple::new(m.py(), ESTIMATOR_STATUS_NAMES)?)?;
     Ok(())
 }

@@ -5,6 +5,8 @@
 
 use serde::Serialize;
 
+pub mod exo_loop;
+
 /// How to run the loop.
 #[derive(Clone, Debug)]
 pub struct LoopOptions {
@@ -79,7 +81,8 @@ pub fn apply_realtime(options: &LoopOptions) -> RtSetup {
     RtSetup { cpu_pinning, scheduler }
 }
 
-fn now_ns() -> u64 {
+/// CLOCK_MONOTONIC now [ns].
+pub fn now_ns() -> u64 {
     let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
     // SAFETY: clock_gettime writes a timespec; CLOCK_MONOTONIC always exists on Linux.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };

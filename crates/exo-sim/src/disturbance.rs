@@ -13,29 +13,18 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
+use crate::invalid;
+
 /// A disturbance torque d(t) = [d1, d2] [N·m] added to the controller's torque.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Disturbance {
     /// `torque` on [t_start, t_end) (t_end = ∞ for a persistent step).
-    Step {
-        torque: Vec2,
-        t_start: f64,
-        t_end: f64,
-    },
+    Step { torque: Vec2, t_start: f64, t_end: f64 },
     /// amplitude · sin(2π f (t − t_start) + phase) for t ≥ t_start, zero before.
-    Sinusoid {
-        amplitude: Vec2,
-        frequency_hz: f64,
-        phase: f64,
-        t_start: f64,
-    },
+    Sinusoid { amplitude: Vec2, frequency_hz: f64, phase: f64, t_start: f64 },
     /// A rectangular pulse of height area/width on [t_start, t_start + width): angular impulse
     /// `area` [N·m·s].
-    Impulse {
-        area: Vec2,
-        t_start: f64,
-        width: f64,
-    },
+    Impulse { area: Vec2, t_start: f64, width: f64 },
     /// Band-limited Gaussian noise: white noise through a first-order low-pass of corner
     /// `cutoff_hz`, sampled exactly (an Ornstein–Uhlenbeck process):
     /// n(k+1) = α n(k) + √(1 − α²) σ ξ(k), α = e^{−2π f_c dt}, ξ ~ N(0, 1), started in its
@@ -62,14 +51,6 @@ impl Add for Disturbance {
     }
 }
 
-fn invalid(field: &'static str, value: f64, allowed: &'static str) -> ParamError {
-    ParamError {
-        field,
-        value,
-        allowed,
-    }
-}
-
 fn finite(field: &'static str, values: &[f64]) -> Result<(), ParamError> {
     match values.iter().find(|v| !v.is_finite()) {
         Some(&bad) => Err(invalid(field, bad, "finite")),
@@ -87,43 +68,19 @@ impl Disturbance {
     /// cutoff > 0 (∞ allowed).
     pub fn validate(&self) -> Result<(), ParamError> {
         match self {
-            Self::Step {
-                torque,
-                t_start,
-                t_end,
-            } => {
+            Self::Step { torque, t_start, t_end } => {
                 finite("disturbance.step", &[torque[0], torque[1], *t_start])?;
                 if t_end.is_nan() || t_end <= t_start {
-                    return Err(invalid(
-                        "disturbance.step.t_end",
-                        *t_end,
-                        "> t_start (inf allowed)",
-                    ));
+                    return Err(invalid("disturbance.step.t_end", *t_end, "> t_start (inf allowed)"));
                 }
             }
-            Self::Sinusoid {
-                amplitude,
-                frequency_hz,
-                phase,
-                t_start,
-            } => {
-                finite(
-                    "disturbance.sinusoid",
-                    &[amplitude[0], amplitude[1], *frequency_hz, *phase, *t_start],
-                )?;
+            Self::Sinusoid { amplitude, frequency_hz, phase, t_start } => {
+                finite("disturbance.sinusoid", &[amplitude[0], amplitude[1], *frequency_hz, *phase, *t_start])?;
                 if *frequency_hz < 0.0 {
-                    return Err(invalid(
-                        "disturbance.sinusoid.frequency_hz",
-                        *frequency_hz,
-                        ">= 0",
-                    ));
+                    return Err(invalid("disturbance.sinusoid.frequency_hz", *frequency_hz, ">= 0"));
                 }
             }
-            Self::Impulse {
-                area,
-                t_start,
-                width,
-            } => {
+            Self::Impulse { area, t_start, width } => {
                 finite("disturbance.impulse", &[area[0], area[1], *t_start, *width])?;
                 if *width <= 0.0 {
                     return Err(invalid("disturbance.impulse.width", *width, "> 0"));
@@ -135,11 +92,7 @@ impl Disturbance {
                     return Err(invalid("disturbance.noise.std", bad, ">= 0"));
                 }
                 if cutoff_hz.is_nan() || *cutoff_hz <= 0.0 {
-                    return Err(invalid(
-                        "disturbance.noise.cutoff_hz",
-                        *cutoff_hz,
-                        "> 0 (inf allowed)",
-                    ));
+                    return Err(invalid("disturbance.noise.cutoff_hz", *cutoff_hz, "> 0 (inf allowed)"));
                 }
             }
             Self::Sum(parts) => parts.iter().try_for_each(Self::validate)?,
@@ -151,22 +104,11 @@ impl Disturbance {
     fn interval_mean(&self, t0: f64, dt: f64) -> Vec2 {
         let t1 = t0 + dt;
         match self {
-            Self::Step {
-                torque,
-                t_start,
-                t_end,
-            } => torque * (overlap(t0, t1, *t_start, *t_end) / dt),
-            Self::Impulse {
-                area,
-                t_start,
-                width,
-            } => area * (overlap(t0, t1, *t_start, t_start + width) / (width * dt)),
-            Self::Sinusoid {
-                amplitude,
-                frequency_hz,
-                phase,
-                t_start,
-            } => {
+            Self::Step { torque, t_start, t_end } => torque * (overlap(t0, t1, *t_start, *t_end) / dt),
+            Self::Impulse { area, t_start, width } => {
+                area * (overlap(t0, t1, *t_start, t_start + width) / (width * dt))
+            }
+            Self::Sinusoid { amplitude, frequency_hz, phase, t_start } => {
                 let (a, b) = (t0.max(*t_start), t1);
                 if b <= a {
                     return Vec2::zeros();
@@ -176,8 +118,7 @@ impl Disturbance {
                 let mean = if w == 0.0 {
                     phase.sin() * (b - a)
                 } else {
-                    2.0 * (w * (0.5 * (a + b) - t_start) + phase).sin() * (0.5 * w * (b - a)).sin()
-                        / w
+                    2.0 * (w * (0.5 * (a + b) - t_start) + phase).sin() * (0.5 * w * (b - a)).sin() / w
                 };
                 amplitude * (mean / dt)
             }
@@ -212,12 +153,7 @@ impl<'a> DisturbanceSource<'a> {
         }
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         rng.set_stream(1);
-        let mut source = Self {
-            noise: vec![Vec2::zeros(); leaves.len()],
-            leaves,
-            rng,
-            dt,
-        };
+        let mut source = Self { noise: vec![Vec2::zeros(); leaves.len()], leaves, rng, dt };
         for i in 0..source.leaves.len() {
             if let Disturbance::Noise { std, .. } = source.leaves[i] {
                 source.noise[i] = source.gaussian().component_mul(std);
@@ -240,8 +176,7 @@ impl<'a> DisturbanceSource<'a> {
                 total += self.noise[i];
                 let alpha = (-2.0 * core::f64::consts::PI * cutoff_hz * self.dt).exp();
                 let xi = self.gaussian();
-                self.noise[i] =
-                    self.noise[i] * alpha + xi.component_mul(std) * (1.0 - alpha * alpha).sqrt();
+                self.noise[i] = self.noise[i] * alpha + xi.component_mul(std) * (1.0 - alpha * alpha).sqrt();
             } else {
                 total += leaf.interval_mean(t, self.dt);
             }
@@ -261,11 +196,7 @@ mod tests {
 
     #[test]
     fn a_pulse_shorter_than_dt_keeps_its_area() {
-        let d = Disturbance::Impulse {
-            area: Vec2::new(0.5, -0.2),
-            t_start: 0.0105,
-            width: 0.0002,
-        };
+        let d = Disturbance::Impulse { area: Vec2::new(0.5, -0.2), t_start: 0.0105, width: 0.0002 };
         let v = sampled(&d, 1e-3, 20, 0);
         let area: Vec2 = v.iter().sum::<Vec2>() * 1e-3;
         assert!((area - Vec2::new(0.5, -0.2)).norm() < 1e-12);
@@ -275,21 +206,10 @@ mod tests {
 
     #[test]
     fn step_and_sinusoid_means() {
-        let d = Disturbance::Step {
-            torque: Vec2::new(2.0, 0.0),
-            t_start: 0.0025,
-            t_end: 0.006,
-        } + Disturbance::Sinusoid {
-            amplitude: Vec2::new(0.0, 1.0),
-            frequency_hz: 50.0,
-            phase: 0.0,
-            t_start: 0.0,
-        };
+        let d = Disturbance::Step { torque: Vec2::new(2.0, 0.0), t_start: 0.0025, t_end: 0.006 }
+            + Disturbance::Sinusoid { amplitude: Vec2::new(0.0, 1.0), frequency_hz: 50.0, phase: 0.0, t_start: 0.0 };
         let v = sampled(&d, 1e-3, 10, 0);
-        assert_eq!(
-            [v[1][0], v[2][0], v[3][0], v[5][0], v[6][0]],
-            [0.0, 1.0, 2.0, 2.0, 0.0]
-        );
+        assert_eq!([v[1][0], v[2][0], v[3][0], v[5][0], v[6][0]], [0.0, 1.0, 2.0, 2.0, 0.0]);
         // Mean of sin over [0, dt): (1 − cos(w dt)) / (w dt).
         let w = 2.0 * core::f64::consts::PI * 50.0;
         assert!((v[0][1] - (1.0 - (w * 1e-3).cos()) / (w * 1e-3)).abs() < 1e-15);
@@ -300,15 +220,8 @@ mod tests {
 
     #[test]
     fn noise_is_reproducible_with_the_requested_std_and_correlation() {
-        let d = Disturbance::Noise {
-            std: Vec2::new(2.0, 0.5),
-            cutoff_hz: 5.0,
-        };
-        let (a, b, c) = (
-            sampled(&d, 1e-3, 40_000, 7),
-            sampled(&d, 1e-3, 40_000, 7),
-            sampled(&d, 1e-3, 10, 8),
-        );
+        let d = Disturbance::Noise { std: Vec2::new(2.0, 0.5), cutoff_hz: 5.0 };
+        let (a, b, c) = (sampled(&d, 1e-3, 40_000, 7), sampled(&d, 1e-3, 40_000, 7), sampled(&d, 1e-3, 10, 8));
         assert_eq!(a, b);
         assert_ne!(a[..10], c[..]);
         let n = a.len() as f64;
@@ -323,22 +236,9 @@ mod tests {
 
     #[test]
     fn validation_names_the_field() {
-        let d = Disturbance::Impulse {
-            area: Vec2::zeros(),
-            t_start: 0.0,
-            width: 0.0,
-        };
-        assert_eq!(
-            d.validate().map_err(|e| e.field),
-            Err("disturbance.impulse.width")
-        );
-        let d = Disturbance::Noise {
-            std: Vec2::new(-1.0, 0.0),
-            cutoff_hz: 1.0,
-        } + d;
-        assert_eq!(
-            d.validate().map_err(|e| e.field),
-            Err("disturbance.noise.std")
-        );
+        let d = Disturbance::Impulse { area: Vec2::zeros(), t_start: 0.0, width: 0.0 };
+        assert_eq!(d.validate().map_err(|e| e.field), Err("disturbance.impulse.width"));
+        let d = Disturbance::Noise { std: Vec2::new(-1.0, 0.0), cutoff_hz: 1.0 } + d;
+        assert_eq!(d.validate().map_err(|e| e.field), Err("disturbance.noise.std"));
     }
 }

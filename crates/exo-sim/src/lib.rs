@@ -8,9 +8,7 @@
 
 use std::collections::VecDeque;
 
-use exo_core::control::{
-    ControlStatus, Diagnostics, EstimatorStatus, JointController, StateEstimator, Trajectory,
-};
+use exo_core::control::{ControlStatus, Diagnostics, EstimatorStatus, JointController, StateEstimator, Trajectory};
 use exo_core::types::{Mat4, Vec2, Vec4};
 use exo_core::{plant, Exoskeleton, ModelError, ParamError};
 use rand::SeedableRng;
@@ -67,12 +65,9 @@ impl Default for SimConfig {
     }
 }
 
-fn invalid(field: &'static str, value: f64, allowed: &'static str) -> ParamError {
-    ParamError {
-        field,
-        value,
-        allowed,
-    }
+/// A [`ParamError`] for `field`.
+pub(crate) fn invalid(field: &'static str, value: f64, allowed: &'static str) -> ParamError {
+    ParamError { field, value, allowed }
 }
 
 impl SimConfig {
@@ -86,13 +81,8 @@ impl SimConfig {
             return Err(invalid("dt", self.dt, "finite and > 0"));
         }
         let ticks = self.duration / self.dt;
-        if !(self.duration.is_finite() && ticks.round() >= 1.0 && ticks.round() <= MAX_TICKS as f64)
-        {
-            return Err(invalid(
-                "duration",
-                self.duration,
-                "finite, >= dt/2 and at most 1e7 samples",
-            ));
+        if !(self.duration.is_finite() && ticks.round() >= 1.0 && ticks.round() <= MAX_TICKS as f64) {
+            return Err(invalid("duration", self.duration, "finite, >= dt/2 and at most 1e7 samples"));
         }
         if self.substeps == 0 {
             return Err(invalid("substeps", 0.0, ">= 1"));
@@ -102,23 +92,13 @@ impl SimConfig {
                 return Err(invalid(field, bad, "finite"));
             }
         }
-        if let Some(&bad) = self
-            .noise_std
-            .iter()
-            .find(|s| !(s.is_finite() && **s >= 0.0))
-        {
+        if let Some(&bad) = self.noise_std.iter().find(|s| !(s.is_finite() && **s >= 0.0)) {
             return Err(invalid("noise_std", bad, "finite and >= 0"));
         }
         if self.delay_samples >= self.ticks() {
-            return Err(invalid(
-                "delay_samples",
-                self.delay_samples as f64,
-                "< the number of samples",
-            ));
+            return Err(invalid("delay_samples", self.delay_samples as f64, "< the number of samples"));
         }
-        self.disturbance
-            .as_ref()
-            .map_or(Ok(()), Disturbance::validate)
+        self.disturbance.as_ref().map_or(Ok(()), Disturbance::validate)
     }
 }
 
@@ -187,11 +167,7 @@ impl SimResult {
         let count = |s: &EstimatorStatus| self.estimator_status.iter().filter(|e| *e == s).count();
         Metrics {
             tracking: Tracking::compute(self.dt, &self.x, &self.x_ref, &self.u, &self.d_tilde, q),
-            control_not_ok: self
-                .control_status
-                .iter()
-                .filter(|s| **s != ControlStatus::Ok)
-                .count(),
+            control_not_ok: self.control_status.iter().filter(|s| **s != ControlStatus::Ok).count(),
             estimator_fallbacks: count(&EstimatorStatus::BoundFallback),
             estimator_failures: count(&EstimatorStatus::MeasurementRejected)
                 + count(&EstimatorStatus::PredictionFailed),
@@ -207,17 +183,13 @@ struct DelayLine {
 
 impl DelayLine {
     fn new(delay: usize) -> Self {
-        Self {
-            buffer: VecDeque::with_capacity(delay + 1),
-            delay,
-        }
+        Self { buffer: VecDeque::with_capacity(delay + 1), delay }
     }
 
     /// Pushes the newest value and returns the one from `delay` samples ago.
     fn push(&mut self, value: Vec4) -> Vec4 {
         if self.buffer.is_empty() {
-            self.buffer
-                .extend(std::iter::repeat(value).take(self.delay));
+            self.buffer.extend(std::iter::repeat(value).take(self.delay));
         }
         self.buffer.push_back(value);
         self.buffer.pop_front().unwrap_or(value)
@@ -253,12 +225,7 @@ pub fn run(
     for k in 0..n {
         let t = k as f64 * dt;
         let mut draw = || -> f64 { StandardNormal.sample(&mut noise_rng) };
-        let noise = Vec4::new(
-            config.noise_std[0] * draw(),
-            0.0,
-            config.noise_std[1] * draw(),
-            0.0,
-        );
+        let noise = Vec4::new(config.noise_std[0] * draw(), 0.0, config.noise_std[1] * draw(), 0.0);
         let measured = delay.push(x + noise);
         let y = Vec2::new(measured[0], measured[2]);
         let (x_hat, estimator_status) = match estimator.as_deref_mut() {
@@ -268,12 +235,9 @@ pub fn run(
         let r = reference.at(t);
         let command = controller.update(&x_hat, &r);
         let d = disturbances.next(t);
-        let stepped = plant.input_matrix(&x).and_then(|g| {
-            Ok((
-                g * d,
-                plant::step(plant, &x, &command.torque, &d, dt, config.substeps)?,
-            ))
-        });
+        let stepped = plant
+            .input_matrix(&x)
+            .and_then(|g| Ok((g * d, plant::step(plant, &x, &command.torque, &d, dt, config.substeps)?)));
         let (d_tilde, next) = match stepped {
             Ok(v) => v,
             Err(error) => {
@@ -333,27 +297,12 @@ mod tests {
 
     #[test]
     fn pd_gravity_settles_on_a_min_jerk_step() {
-        let segs = [MinJerkSegment {
-            t_start: 0.2,
-            duration: 0.8,
-            q_target: Vec2::new(0.5, 0.7),
-        }];
-        let Ok(traj) = MinJerkSteps::new(Vec2::zeros(), &segs) else {
-            unreachable!()
-        };
-        let r = simulate(
-            &SimConfig {
-                duration: 3.0,
-                ..SimConfig::default()
-            },
-            &traj,
-        );
+        let segs = [MinJerkSegment { t_start: 0.2, duration: 0.8, q_target: Vec2::new(0.5, 0.7) }];
+        let Ok(traj) = MinJerkSteps::new(Vec2::zeros(), &segs) else { unreachable!() };
+        let r = simulate(&SimConfig { duration: 3.0, ..SimConfig::default() }, &traj);
         assert_eq!((r.t.len(), r.outcome), (3000, Outcome::Completed));
         let last = r.x[2999];
-        assert!(
-            (last[0] - 0.5).abs() < 1e-3 && (last[2] - 0.7).abs() < 1e-3,
-            "{last:?}"
-        );
+        assert!((last[0] - 0.5).abs() < 1e-3 && (last[2] - 0.7).abs() < 1e-3, "{last:?}");
         let m = r.metrics(&Mat4::identity());
         assert!(
             m.tracking.settling_time[0] > 0.2 && m.tracking.settling_time[0] < 2.0,
@@ -367,10 +316,7 @@ mod tests {
     fn same_seed_same_run_other_seed_other_noise() {
         let config = SimConfig {
             noise_std: [1e-3, 2e-3],
-            disturbance: Some(Disturbance::Noise {
-                std: Vec2::new(1.0, 1.0),
-                cutoff_hz: 10.0,
-            }),
+            disturbance: Some(Disturbance::Noise { std: Vec2::new(1.0, 1.0), cutoff_hz: 10.0 }),
             seed: 42,
             duration: 0.2,
             ..SimConfig::default()
@@ -378,47 +324,20 @@ mod tests {
         let hold = Constant(Vec2::new(0.1, 0.2));
         let (a, b) = (simulate(&config, &hold), simulate(&config, &hold));
         assert_eq!(a, b);
-        let c = simulate(
-            &SimConfig {
-                seed: 43,
-                ..config.clone()
-            },
-            &hold,
-        );
+        let c = simulate(&SimConfig { seed: 43, ..config.clone() }, &hold);
         assert!(a.y[5] != c.y[5] && a.d[5] != c.d[5]);
         // Measurement noise (stream 0) does not depend on the disturbance (stream 1).
-        let quiet = simulate(
-            &SimConfig {
-                disturbance: None,
-                ..config
-            },
-            &hold,
-        );
+        let quiet = simulate(&SimConfig { disturbance: None, ..config }, &hold);
         assert_eq!(a.y[0], quiet.y[0]);
         assert!((a.y[0][1] - 0.0).abs() < 1e-2 && a.y[0][1] != 0.0);
     }
 
     #[test]
     fn delay_shifts_the_measurements() {
-        let segs = [MinJerkSegment {
-            t_start: 0.0,
-            duration: 0.3,
-            q_target: Vec2::new(0.4, 0.4),
-        }];
-        let Ok(traj) = MinJerkSteps::new(Vec2::zeros(), &segs) else {
-            unreachable!()
-        };
-        let base = SimConfig {
-            duration: 0.3,
-            ..SimConfig::default()
-        };
-        let r = simulate(
-            &SimConfig {
-                delay_samples: 5,
-                ..base.clone()
-            },
-            &traj,
-        );
+        let segs = [MinJerkSegment { t_start: 0.0, duration: 0.3, q_target: Vec2::new(0.4, 0.4) }];
+        let Ok(traj) = MinJerkSteps::new(Vec2::zeros(), &segs) else { unreachable!() };
+        let base = SimConfig { duration: 0.3, ..SimConfig::default() };
+        let r = simulate(&SimConfig { delay_samples: 5, ..base.clone() }, &traj);
         for k in 5..r.t.len() {
             assert_eq!(r.y[k], Vec2::new(r.x[k - 5][0], r.x[k - 5][2]));
         }
@@ -433,38 +352,24 @@ mod tests {
         // tiny Q the estimate trusts the model and the velocities come out biased).
         let q = Mat4::from_diagonal(&Vec4::new(1e-8, 1e-2, 1e-8, 1e-2));
         let settings = FilterSettings::new(q, Mat2::identity() * 1e-6);
-        let Ok(mut filter) = HinfKalmanFilter::new(
-            leg(),
-            dt,
-            4,
-            settings,
-            Vec4::zeros(),
-            Mat4::identity() * 1e-3,
-        ) else {
+        let Ok(mut filter) = HinfKalmanFilter::new(leg(), dt, 4, settings, Vec4::zeros(), Mat4::identity() * 1e-3)
+        else {
             unreachable!()
         };
         let config = SimConfig {
             duration: 1.0,
             noise_std: [1e-3, 1e-3],
-            disturbance: Some(Disturbance::Step {
-                torque: Vec2::new(5.0, 0.0),
-                t_start: 0.5,
-                t_end: f64::INFINITY,
-            }),
+            disturbance: Some(Disturbance::Step { torque: Vec2::new(5.0, 0.0), t_start: 0.5, t_end: f64::INFINITY }),
             ..SimConfig::default()
         };
         let hold = Constant(Vec2::new(0.3, 0.3));
         let x0 = Vec4::new(0.3, 0.0, 0.3, 0.0);
         let config = SimConfig { x0, ..config };
-        let Ok(r) = run(&leg(), &mut pd(), Some(&mut filter), &hold, &config) else {
-            unreachable!()
-        };
+        let Ok(r) = run(&leg(), &mut pd(), Some(&mut filter), &hold, &config) else { unreachable!() };
         assert_eq!(r.outcome, Outcome::Completed);
         // The step is in the record as applied torque and, through g(x), as d̃.
         assert!(r.d[499][0] == 0.0 && (r.d[500][0] - 5.0).abs() < 1e-9);
-        let Ok(g) = leg().input_matrix(&r.x[700]) else {
-            unreachable!()
-        };
+        let Ok(g) = leg().input_matrix(&r.x[700]) else { unreachable!() };
         assert_eq!(r.d_tilde[700], g * r.d[700]);
         let m = r.metrics(&Mat4::identity());
         assert!(m.tracking.disturbance_energy > 0.0 && m.tracking.hinf_ratio.is_finite());
@@ -476,68 +381,21 @@ mod tests {
     #[test]
     fn divergence_is_reported_not_hidden() {
         // Destabilising gains: negative damping blows the loop up.
-        let mut bad = PdGravity {
-            kd: Vec2::new(-200.0, -200.0),
-            ..pd()
-        };
-        let config = SimConfig {
-            duration: 10.0,
-            x0: Vec4::new(0.1, 0.0, 0.1, 0.0),
-            ..SimConfig::default()
-        };
-        let Ok(r) = run(&leg(), &mut bad, None, &Constant(Vec2::zeros()), &config) else {
-            unreachable!()
-        };
-        assert!(
-            matches!(r.outcome, Outcome::PlantFailed { .. }),
-            "{:?}",
-            r.outcome
-        );
+        let mut bad = PdGravity { kd: Vec2::new(-200.0, -200.0), ..pd() };
+        let config = SimConfig { duration: 10.0, x0: Vec4::new(0.1, 0.0, 0.1, 0.0), ..SimConfig::default() };
+        let Ok(r) = run(&leg(), &mut bad, None, &Constant(Vec2::zeros()), &config) else { unreachable!() };
+        assert!(matches!(r.outcome, Outcome::PlantFailed { .. }), "{:?}", r.outcome);
         assert!(r.t.len() < 10_000 && r.x.iter().all(|x| x.iter().all(|v| v.is_finite())));
     }
 
     #[test]
     fn config_is_validated() {
         let hold = Constant(Vec2::zeros());
-        let check = |c: SimConfig| {
-            run(&leg(), &mut pd(), None, &hold, &c)
-                .err()
-                .map(|e| e.field)
-        };
-        assert_eq!(
-            check(SimConfig {
-                dt: 0.0,
-                ..SimConfig::default()
-            }),
-            Some("dt")
-        );
-        assert_eq!(
-            check(SimConfig {
-                duration: -1.0,
-                ..SimConfig::default()
-            }),
-            Some("duration")
-        );
-        assert_eq!(
-            check(SimConfig {
-                noise_std: [0.0, -1.0],
-                ..SimConfig::default()
-            }),
-            Some("noise_std")
-        );
-        assert_eq!(
-            check(SimConfig {
-                delay_samples: 1000,
-                ..SimConfig::default()
-            }),
-            Some("delay_samples")
-        );
-        assert_eq!(
-            check(SimConfig {
-                substeps: 0,
-                ..SimConfig::default()
-            }),
-            Some("substeps")
-        );
+        let check = |c: SimConfig| run(&leg(), &mut pd(), None, &hold, &c).err().map(|e| e.field);
+        assert_eq!(check(SimConfig { dt: 0.0, ..SimConfig::default() }), Some("dt"));
+        assert_eq!(check(SimConfig { duration: -1.0, ..SimConfig::default() }), Some("duration"));
+        assert_eq!(check(SimConfig { noise_std: [0.0, -1.0], ..SimConfig::default() }), Some("noise_std"));
+        assert_eq!(check(SimConfig { delay_samples: 1000, ..SimConfig::default() }), Some("delay_samples"));
+        assert_eq!(check(SimConfig { substeps: 0, ..SimConfig::default() }), Some("substeps"));
     }
 }

@@ -37,58 +37,32 @@ pub struct Tracking {
 impl Tracking {
     /// The figures of equally long columns at sample time `dt`, with state weight `q`.
     /// Empty columns give NaN (zero for the integrals).
-    pub fn compute(
-        dt: f64,
-        x: &[Vec4],
-        x_ref: &[Vec4],
-        u: &[Vec2],
-        d_tilde: &[Vec4],
-        q: &Mat4,
-    ) -> Self {
+    pub fn compute(dt: f64, x: &[Vec4], x_ref: &[Vec4], u: &[Vec2], d_tilde: &[Vec4], q: &Mat4) -> Self {
         let n = x.len().min(x_ref.len()).min(u.len()).min(d_tilde.len());
         let (x, x_ref, u, d_tilde) = (&x[..n], &x_ref[..n], &u[..n], &d_tilde[..n]);
         let angle_error = |k: usize, j: usize| x[k][2 * j] - x_ref[k][2 * j];
         let per_joint = |f: &dyn Fn(usize) -> f64| [f(0), f(1)];
         let max_over = |g: &dyn Fn(usize) -> f64| (0..n).map(g).fold(f64::NAN, f64::max);
 
-        let rms_error = per_joint(&|j| {
-            ((0..n).map(|k| angle_error(k, j).powi(2)).sum::<f64>() / n as f64).sqrt()
-        });
+        let rms_error = per_joint(&|j| ((0..n).map(|k| angle_error(k, j).powi(2)).sum::<f64>() / n as f64).sqrt());
         let max_error = per_joint(&|j| max_over(&|k| angle_error(k, j).abs()));
         let settling_band = per_joint(&|j| {
             let (lo, hi) = x_ref
                 .iter()
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| {
-                    (lo.min(r[2 * j]), hi.max(r[2 * j]))
-                });
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| (lo.min(r[2 * j]), hi.max(r[2 * j])));
             (SETTLING_FRACTION * (hi - lo)).max(SETTLING_FLOOR)
         });
-        let settling_time = per_joint(&|j| match (0..n)
-            .rev()
-            .find(|&k| angle_error(k, j).abs() > settling_band[j])
-        {
+        let settling_time = per_joint(&|j| match (0..n).rev().find(|&k| angle_error(k, j).abs() > settling_band[j]) {
             None if n > 0 => 0.0,
             Some(k) if k + 1 < n => (k + 1) as f64 * dt,
             _ => f64::NAN,
         });
         let peak_torque = per_joint(&|j| max_over(&|k| u[k][j].abs()));
         let control_energy = u.iter().map(|v| v.norm_squared()).sum::<f64>() * dt;
-        let work = per_joint(&|j| {
-            (0..n)
-                .map(|k| (u[k][j] * x[k][2 * j + 1]).abs())
-                .sum::<f64>()
-                * dt
-        });
-        let error_energy = (0..n)
-            .map(|k| (x[k] - x_ref[k]).dot(&(q * (x[k] - x_ref[k]))))
-            .sum::<f64>()
-            * dt;
+        let work = per_joint(&|j| (0..n).map(|k| (u[k][j] * x[k][2 * j + 1]).abs()).sum::<f64>() * dt);
+        let error_energy = (0..n).map(|k| (x[k] - x_ref[k]).dot(&(q * (x[k] - x_ref[k])))).sum::<f64>() * dt;
         let disturbance_energy = d_tilde.iter().map(|v| v.norm_squared()).sum::<f64>() * dt;
-        let hinf_ratio = if disturbance_energy > 0.0 {
-            error_energy / disturbance_energy
-        } else {
-            f64::NAN
-        };
+        let hinf_ratio = if disturbance_energy > 0.0 { error_energy / disturbance_energy } else { f64::NAN };
         Self {
             rms_error,
             max_error,
@@ -124,10 +98,7 @@ mod tests {
     fn hand_computed_case() {
         // Four samples, dt = 0.5: hip error 0.1, 0.1, 0.02, 0; u = (2, 0); d̃ = (0, 1, 0, 0).
         let dt = 0.5;
-        let x: Vec<Vec4> = [0.1, 0.1, 0.02, 0.0]
-            .iter()
-            .map(|&e| Vec4::new(1.0 + e, 3.0, 0.0, 0.0))
-            .collect();
+        let x: Vec<Vec4> = [0.1, 0.1, 0.02, 0.0].iter().map(|&e| Vec4::new(1.0 + e, 3.0, 0.0, 0.0)).collect();
         let x_ref = vec![Vec4::new(1.0, 0.0, 0.0, 0.0); 4];
         let u = vec![Vec2::new(2.0, 0.0); 4];
         let d = vec![Vec4::new(0.0, 1.0, 0.0, 0.0); 4];

@@ -1,68 +1,72 @@
-//! Column-major dense kernels with a runtime order: the storage every Riccati kernel works in.
+//! Column-major dense kernels: the storage every Riccati kernel works in.
 //!
-//! A view is a slice plus a leading dimension: element (i, j) sits at `data[i + j * ld]`. The
-//! solver's entry points check once that each slice holds the matrix they describe, so every
-//! index below is in range by construction (the slice bounds checks stay as a second line of
-//! defence and cannot fire).
+//! A view is a slice of columns `[[f64; LD]]` with a compile-time leading dimension LD and a
+//! runtime active order (n ≤ LD): element (i, j) is `cols[j][i]`. The compile-time LD lets the
+//! compiler fold the index arithmetic and keep the tiny loops tight; the solver's entry points
+//! check once that n fits the capacity, so every index below is in range by construction (the
+//! bounds checks stay as a second line of defence and cannot fire).
 
 use core::ops::{Index, IndexMut};
 
 /// A read-only column-major view.
 #[derive(Clone, Copy)]
-pub(crate) struct MatRef<'a> {
-    data: &'a [f64],
-    ld: usize,
+pub(crate) struct MatRef<'a, const LD: usize> {
+    cols: &'a [[f64; LD]],
 }
 
 /// A mutable column-major view.
-pub(crate) struct MatMut<'a> {
-    data: &'a mut [f64],
-    ld: usize,
+pub(crate) struct MatMut<'a, const LD: usize> {
+    cols: &'a mut [[f64; LD]],
 }
 
-impl<'a> MatRef<'a> {
-    pub(crate) fn new(data: &'a [f64], ld: usize) -> Self {
-        Self { data, ld }
+impl<'a, const LD: usize> MatRef<'a, LD> {
+    pub(crate) fn new(cols: &'a [[f64; LD]]) -> Self {
+        Self { cols }
     }
 }
 
-impl<'a> MatMut<'a> {
-    pub(crate) fn new(data: &'a mut [f64], ld: usize) -> Self {
-        Self { data, ld }
+impl<'a, const LD: usize> MatMut<'a, LD> {
+    pub(crate) fn new(cols: &'a mut [[f64; LD]]) -> Self {
+        Self { cols }
     }
 
-    pub(crate) fn rb(&self) -> MatRef<'_> {
-        MatRef { data: self.data, ld: self.ld }
+    pub(crate) fn rb(&self) -> MatRef<'_, LD> {
+        MatRef { cols: self.cols }
     }
 
     /// Column `j`, rows `r0..r1`, as a contiguous slice.
     #[inline(always)]
     pub(crate) fn col_mut(&mut self, j: usize, r0: usize, r1: usize) -> &mut [f64] {
-        let base = j * self.ld;
-        &mut self.data[base + r0..base + r1]
+        &mut self.cols[j][r0..r1]
+    }
+
+    /// Column `j`.
+    #[inline(always)]
+    pub(crate) fn col(&mut self, j: usize) -> &mut [f64; LD] {
+        &mut self.cols[j]
     }
 }
 
-impl Index<(usize, usize)> for MatRef<'_> {
+impl<const LD: usize> Index<(usize, usize)> for MatRef<'_, LD> {
     type Output = f64;
     #[inline(always)]
     fn index(&self, (i, j): (usize, usize)) -> &f64 {
-        &self.data[i + j * self.ld]
+        &self.cols[j][i]
     }
 }
 
-impl Index<(usize, usize)> for MatMut<'_> {
+impl<const LD: usize> Index<(usize, usize)> for MatMut<'_, LD> {
     type Output = f64;
     #[inline(always)]
     fn index(&self, (i, j): (usize, usize)) -> &f64 {
-        &self.data[i + j * self.ld]
+        &self.cols[j][i]
     }
 }
 
-impl IndexMut<(usize, usize)> for MatMut<'_> {
+impl<const LD: usize> IndexMut<(usize, usize)> for MatMut<'_, LD> {
     #[inline(always)]
     fn index_mut(&mut self, (i, j): (usize, usize)) -> &mut f64 {
-        &mut self.data[i + j * self.ld]
+        &mut self.cols[j][i]
     }
 }
 
@@ -78,7 +82,7 @@ pub(crate) fn hypot(a: f64, b: f64) -> f64 {
 }
 
 /// `dst = src` on the leading `rows × cols` block.
-pub(crate) fn copy(rows: usize, cols: usize, src: MatRef<'_>, dst: &mut MatMut<'_>) {
+pub(crate) fn copy<const L1: usize, const L2: usize>(rows: usize, cols: usize, src: MatRef<'_, L1>, dst: &mut MatMut<'_, L2>) {
     for j in 0..cols {
         for i in 0..rows {
             dst[(i, j)] = src[(i, j)];
@@ -87,7 +91,7 @@ pub(crate) fn copy(rows: usize, cols: usize, src: MatRef<'_>, dst: &mut MatMut<'
 }
 
 /// `c = a b` with `a` m×k and `b` k×p.
-pub(crate) fn matmul(m: usize, k: usize, p: usize, a: MatRef<'_>, b: MatRef<'_>, c: &mut MatMut<'_>) {
+pub(crate) fn matmul<const LD: usize>(m: usize, k: usize, p: usize, a: MatRef<'_, LD>, b: MatRef<'_, LD>, c: &mut MatMut<'_, LD>) {
     for j in 0..p {
         for i in 0..m {
             c[(i, j)] = 0.0;
@@ -104,7 +108,7 @@ pub(crate) fn matmul(m: usize, k: usize, p: usize, a: MatRef<'_>, b: MatRef<'_>,
 }
 
 /// `c = aᵀ b` with `a` k×m and `b` k×p.
-pub(crate) fn matmul_tn(m: usize, k: usize, p: usize, a: MatRef<'_>, b: MatRef<'_>, c: &mut MatMut<'_>) {
+pub(crate) fn matmul_tn<const LD: usize>(m: usize, k: usize, p: usize, a: MatRef<'_, LD>, b: MatRef<'_, LD>, c: &mut MatMut<'_, LD>) {
     for j in 0..p {
         for i in 0..m {
             let mut s = 0.0;
@@ -117,7 +121,7 @@ pub(crate) fn matmul_tn(m: usize, k: usize, p: usize, a: MatRef<'_>, b: MatRef<'
 }
 
 /// `c = a bᵀ` with `a` m×k and `b` p×k.
-pub(crate) fn matmul_nt(m: usize, k: usize, p: usize, a: MatRef<'_>, b: MatRef<'_>, c: &mut MatMut<'_>) {
+pub(crate) fn matmul_nt<const LD: usize>(m: usize, k: usize, p: usize, a: MatRef<'_, LD>, b: MatRef<'_, LD>, c: &mut MatMut<'_, LD>) {
     for j in 0..p {
         for i in 0..m {
             c[(i, j)] = 0.0;
@@ -134,7 +138,7 @@ pub(crate) fn matmul_nt(m: usize, k: usize, p: usize, a: MatRef<'_>, b: MatRef<'
 }
 
 /// Frobenius norm of the leading `rows × cols` block.
-pub(crate) fn frobenius(rows: usize, cols: usize, a: MatRef<'_>) -> f64 {
+pub(crate) fn frobenius<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_, LD>) -> f64 {
     let mut s = 0.0;
     for j in 0..cols {
         for i in 0..rows {
@@ -145,7 +149,7 @@ pub(crate) fn frobenius(rows: usize, cols: usize, a: MatRef<'_>) -> f64 {
 }
 
 /// Whether every entry of the leading `rows × cols` block is finite.
-pub(crate) fn all_finite(rows: usize, cols: usize, a: MatRef<'_>) -> bool {
+pub(crate) fn all_finite<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_, LD>) -> bool {
     let mut s = 0.0;
     for j in 0..cols {
         for i in 0..rows {
@@ -156,7 +160,7 @@ pub(crate) fn all_finite(rows: usize, cols: usize, a: MatRef<'_>) -> bool {
 }
 
 /// `a ← (a + aᵀ)/2` on the leading n×n block.
-pub(crate) fn symmetrize(n: usize, a: &mut MatMut<'_>) {
+pub(crate) fn symmetrize<const LD: usize>(n: usize, a: &mut MatMut<'_, LD>) {
     for j in 0..n {
         for i in j + 1..n {
             let m = 0.5 * (a[(i, j)] + a[(j, i)]);
@@ -167,7 +171,7 @@ pub(crate) fn symmetrize(n: usize, a: &mut MatMut<'_>) {
 }
 
 /// The 1-norm (largest column sum) of the leading `rows × cols` block.
-pub(crate) fn norm_one(rows: usize, cols: usize, a: MatRef<'_>) -> f64 {
+pub(crate) fn norm_one<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_, LD>) -> f64 {
     let mut best = 0.0f64;
     for j in 0..cols {
         let mut s = 0.0;
@@ -180,7 +184,7 @@ pub(crate) fn norm_one(rows: usize, cols: usize, a: MatRef<'_>) -> f64 {
 }
 
 /// The ∞-norm (largest row sum) of the leading `rows × cols` block.
-pub(crate) fn norm_inf(rows: usize, cols: usize, a: MatRef<'_>) -> f64 {
+pub(crate) fn norm_inf<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_, LD>) -> f64 {
     let mut best = 0.0f64;
     for i in 0..rows {
         let mut s = 0.0;
@@ -195,7 +199,7 @@ pub(crate) fn norm_inf(rows: usize, cols: usize, a: MatRef<'_>) -> f64 {
 /// Gaussian elimination with partial pivoting on `a` (n×n), applied to the `nrhs` columns of
 /// `b` at the same time (row swaps act on whole rows, so no pivot vector is stored), then back
 /// substitution: on return `b` holds a⁻¹ b. `Err(())` on an exactly zero pivot.
-pub(crate) fn gauss_solve(n: usize, a: &mut MatMut<'_>, b: &mut MatMut<'_>, nrhs: usize) -> Result<(), ()> {
+pub(crate) fn gauss_solve<const LD: usize>(n: usize, a: &mut MatMut<'_, LD>, b: &mut MatMut<'_, LD>, nrhs: usize) -> Result<(), ()> {
     for k in 0..n {
         let mut p = k;
         let mut best = a[(k, k)].abs();
@@ -306,7 +310,7 @@ pub(crate) fn solve_small(dim: usize, mut k: [[f64; 4]; 4], mut b: [f64; 4], smi
 /// then the implicit symmetric QR iteration with Wilkinson shifts (Golub & Van Loan, alg. 8.3.3),
 /// eigenvalues only. `d` and `e` (length ≥ n) are workspace; on return `d[..n]` holds the
 /// eigenvalues (unsorted). `Err(())` if the iteration cap (30 n steps) is hit.
-pub(crate) fn symmetric_eigenvalues(n: usize, a: &mut MatMut<'_>, d: &mut [f64], e: &mut [f64]) -> Result<(), ()> {
+pub(crate) fn symmetric_eigenvalues<const LD: usize>(n: usize, a: &mut MatMut<'_, LD>, d: &mut [f64], e: &mut [f64]) -> Result<(), ()> {
     if n == 0 {
         return Ok(());
     }

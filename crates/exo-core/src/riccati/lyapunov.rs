@@ -1,13 +1,17 @@
-//! The continuous Lyapunov equation Fᵀ X + X F = C (C symmetric) by Bartels–Stewart on the
-//! real Schur form of F.
+//! The continuous Lyapunov equation Fᵀ X + X F = C (C symmetric), X symmetric.
 //!
-//! Why Bartels–Stewart and not the Kronecker form: it is O(n³) in time and O(n²) in memory for
-//! every order the solver serves (the 16×16 Kronecker system of n = 4 becomes 256×256 at
-//! n = 16, 512 KiB of stack), it reuses the Schur kernel of the Hamiltonian, and the Schur form
-//! of the closed loop F = A − S P it computes gives the eigenvalues of F for free — the
-//! Newton iteration reads its Hurwitz margin from there.
+//! Two direct methods, chosen by the order alone (so the fixed-size and the dynamic entries,
+//! at the same n, run the same code):
 //!
-//! With F = U T Uᵀ (T quasi-triangular, U orthogonal): Tᵀ Y + Y T = Uᵀ C U, X = U Y Uᵀ. Y is
+//! - **n ≤ 4: the symmetric Kronecker form.** The n(n+1)/2 unknowns x_pq (p ≤ q) satisfy
+//!   the n(n+1)/2 equations (i ≤ j) Σ_k F_ki x_kj + Σ_k x_ik F_kj = C_ij — a 10×10 system at
+//!   n = 4 (the full Kronecker form would be 16×16), solved by Gaussian elimination with partial
+//!   pivoting on the stack: ≈ 330 multiply-adds, no iteration. This is the warm path's
+//!   Lyapunov solve at 1 kHz, where it is 2–3× cheaper than a Schur form of F.
+//! - **n > 4: Bartels–Stewart** on the real Schur form of F: O(n³) time and O(n²) memory
+//!   (the Kronecker system is O(n⁶): 136×136 at n = 16), reusing the Hamiltonian's Schur kernel.
+//!
+//! Bartels–Stewart: with F = U T Uᵀ (T quasi-triangular, U orthogonal): Tᵀ Y + Y T = Uᵀ C U, X = U Y Uᵀ. Y is
 //! symmetric, so only its lower block triangle is solved for, block column by block column:
 //! for blocks k ≥ l (sizes 1 or 2),
 //!   T_kkᵀ Y_kl + Y_kl T_ll = G_kl − Σ_{i<k} T_ikᵀ Y_il − Σ_{j<l} Y_kj T_jl,
@@ -29,36 +33,38 @@ pub(crate) enum LyapunovError {
 /// What a successful solve reports besides X.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct LyapunovInfo {
-    /// QR sweeps spent on the Schur form of F.
+    /// QR sweeps spent on the Schur form of F (0 for the Kronecker form).
     pub sweeps: u32,
-    /// max Re λ(F), read from the Schur form.
-    pub max_real: f64,
 }
 
+/// Largest order solved by the symmetric Kronecker form.
+pub(crate) const KRONECKER_MAX_ORDER: usize = 4;
+const KDIM: usize = KRONECKER_MAX_ORDER * (KRONECKER_MAX_ORDER + 1) / 2;
+
 /// Workspace of a Lyapunov solve: three n×n blocks.
-pub(crate) struct LyapunovWork<'a> {
-    pub t: MatMut<'a>,
-    pub u: MatMut<'a>,
-    pub w: MatMut<'a>,
+pub(crate) struct LyapunovWork<'a, const LD: usize> {
+    pub t: MatMut<'a, LD>,
+    pub u: MatMut<'a, LD>,
+    pub w: MatMut<'a, LD>,
 }
 
 /// Solves Fᵀ X + X F = C for the n×n `f` and symmetric `c`, writing X into `x`.
-pub(crate) fn solve(
+pub(crate) fn solve<const LD: usize>(
     n: usize,
-    f: MatRef<'_>,
-    c: MatRef<'_>,
-    x: &mut MatMut<'_>,
-    work: &mut LyapunovWork<'_>,
+    f: MatRef<'_, LD>,
+    c: MatRef<'_, LD>,
+    x: &mut MatMut<'_, LD>,
+    work: &mut LyapunovWork<'_, LD>,
 ) -> Result<LyapunovInfo, LyapunovError> {
+    if n <= KRONECKER_MAX_ORDER {
+        kronecker(n, f, c, x)?;
+        return Ok(LyapunovInfo { sweeps: 0 });
+    }
     let LyapunovWork { t, u, w } = work;
     dense::copy(n, n, f, t);
     schur::hessenberg(n, t, Some(u));
     let mut sweeps = 0;
     schur::hqr(n, t, Some(u), true, &mut sweeps).map_err(|()| LyapunovError::NoConvergence)?;
-    let mut max_real = f64::NEG_INFINITY;
-    for i in 0..n {
-        max_real = max_real.max(t[(i, i)]);
-    }
     // G = Uᵀ C U, into x (w = C U first).
     dense::matmul(n, n, n, c, u.rb(), w);
     dense::matmul_tn(n, n, n, u.rb(), w.rb(), x);
@@ -67,11 +73,11 @@ pub(crate) fn solve(
     dense::matmul(n, n, n, u.rb(), x.rb(), w);
     dense::matmul_nt(n, n, n, w.rb(), u.rb(), x);
     dense::symmetrize(n, x);
-    Ok(LyapunovInfo { sweeps, max_real })
+    Ok(LyapunovInfo { sweeps })
 }
 
 /// Solves Tᵀ Y + Y T = G in place (G symmetric in, Y symmetric out) for the quasi-triangular T.
-pub(crate) fn solve_quasi_triangular(n: usize, t: MatRef<'_>, y: &mut MatMut<'_>) -> Result<(), LyapunovError> {
+pub(crate) fn solve_quasi_triangular<const LD: usize>(n: usize, t: MatRef<'_, LD>, y: &mut MatMut<'_, LD>) -> Result<(), LyapunovError> {
     let mut tnorm = 0.0f64;
     for j in 0..n {
         for i in 0..n.min(j + 2) {
@@ -132,6 +138,80 @@ pub(crate) fn solve_quasi_triangular(n: usize, t: MatRef<'_>, y: &mut MatMut<'_>
             kb += p;
         }
         lb += q;
+    }
+    Ok(())
+}
+
+/// Index of the unknown x_pq, p ≤ q, in the packed upper triangle (column by column).
+#[inline(always)]
+fn packed(p: usize, q: usize) -> usize {
+    let (p, q) = if p <= q { (p, q) } else { (q, p) };
+    q * (q + 1) / 2 + p
+}
+
+/// Fᵀ X + X F = C for n ≤ [`KRONECKER_MAX_ORDER`] by the symmetric Kronecker form.
+fn kronecker<const LD: usize>(n: usize, f: MatRef<'_, LD>, c: MatRef<'_, LD>, x: &mut MatMut<'_, LD>) -> Result<(), LyapunovError> {
+    let n = n.min(KRONECKER_MAX_ORDER);
+    let dim = n * (n + 1) / 2;
+    let mut k = [[0.0f64; KDIM]; KDIM];
+    let mut b = [0.0f64; KDIM];
+    let mut big = 0.0f64;
+    for j in 0..n {
+        for i in 0..=j {
+            let row = packed(i, j);
+            for l in 0..n {
+                k[row][packed(l, j)] += f[(l, i)];
+                k[row][packed(i, l)] += f[(l, j)];
+            }
+            b[row] = c[(i, j)];
+        }
+    }
+    for row in k.iter().take(dim) {
+        for v in row.iter().take(dim) {
+            big = big.max(v.abs());
+        }
+    }
+    let tiny = f64::EPSILON * big * dim as f64;
+    for col in 0..dim {
+        let mut piv = col;
+        let mut best = k[col][col].abs();
+        for (r, row) in k.iter().enumerate().take(dim).skip(col + 1) {
+            if row[col].abs() > best {
+                best = row[col].abs();
+                piv = r;
+            }
+        }
+        if !(best > tiny) {
+            return Err(LyapunovError::Singular);
+        }
+        k.swap(col, piv);
+        b.swap(col, piv);
+        let pivot_row = k[col];
+        let inv = 1.0 / pivot_row[col];
+        for r in col + 1..dim {
+            let l = k[r][col] * inv;
+            if l != 0.0 {
+                for cc in col + 1..dim {
+                    k[r][cc] -= l * pivot_row[cc];
+                }
+                b[r] -= l * b[col];
+            }
+        }
+    }
+    let mut sol = [0.0f64; KDIM];
+    for r in (0..dim).rev() {
+        let mut v = b[r];
+        for cc in r + 1..dim {
+            v -= k[r][cc] * sol[cc];
+        }
+        sol[r] = v / k[r][r];
+    }
+    for j in 0..n {
+        for i in 0..=j {
+            let v = sol[packed(i, j)];
+            x[(i, j)] = v;
+            x[(j, i)] = v;
+        }
     }
     Ok(())
 }

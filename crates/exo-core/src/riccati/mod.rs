@@ -342,18 +342,42 @@ pub fn hinf_weight<const N: usize, const M: usize, const K: usize>(
     Ok((s + s.transpose()) * 0.5)
 }
 
-/// Stack workspace of the fixed-size entries.
-struct FixedWork<const N: usize> {
-    m: [[[f64; N]; N]; 8],
-    v: [[f64; N]; 4],
-}
-
-impl<const N: usize> FixedWork<N> {
-    fn new() -> Self {
-        Self { m: [[[0.0; N]; N]; 8], v: [[0.0; N]; 4] }
+/// Copies an N×N matrix into NS-capacity column storage.
+fn to_storage<const N: usize, const NS: usize>(m: &SMatrix<f64, N, N>) -> [[f64; NS]; NS] {
+    let mut out = [[0.0; NS]; NS];
+    for (j, col) in out.iter_mut().enumerate().take(N) {
+        for (i, v) in col.iter_mut().enumerate().take(N) {
+            *v = m[(i, j)];
+        }
     }
+    out
 }
 
+fn solve_in<const N: usize, const NS: usize, const MS: usize>(
+    a: &SMatrix<f64, N, N>,
+    s: &SMatrix<f64, N, N>,
+    q: &SMatrix<f64, N, N>,
+    warm: Option<&SMatrix<f64, N, N>>,
+    settings: &RiccatiSettings,
+) -> Result<RiccatiSolution<N>, RiccatiError> {
+    let (ab, sb, qb) = (to_storage::<N, NS>(a), to_storage::<N, NS>(s), to_storage::<N, NS>(q));
+    let wb = warm.map(to_storage::<N, NS>);
+    let mut pb = [[0.0; NS]; NS];
+    let mut work = solver::Workspace::<NS, MS>::new();
+    let inputs = solver::Inputs {
+        n: N,
+        a: MatRef::new(&ab),
+        s: MatRef::new(&sb),
+        q: MatRef::new(&qb),
+        warm: wb.as_ref().map(|w| MatRef::new(w)),
+    };
+    let report = solver::solve(&inputs, &mut MatMut::new(&mut pb), &mut work, settings)?;
+    let p = SMatrix::<f64, N, N>::from_fn(|i, j| pb[j][i]);
+    Ok(RiccatiSolution { p, report })
+}
+
+/// The fixed-size entry: storage of capacity 4, 8 or 16 (Hamiltonian 8, 16 or 32), chosen
+/// at compile time from N, so the kernels run with compile-time leading dimensions.
 fn solve_fixed<const N: usize>(
     a: &SMatrix<f64, N, N>,
     s: &SMatrix<f64, N, N>,
@@ -361,23 +385,15 @@ fn solve_fixed<const N: usize>(
     warm: Option<&SMatrix<f64, N, N>>,
     settings: &RiccatiSettings,
 ) -> Result<RiccatiSolution<N>, RiccatiError> {
-    let mut work = FixedWork::<N>::new();
-    let mut p = SMatrix::<f64, N, N>::zeros();
-    let inputs = solver::Inputs {
-        n: N,
-        a: MatRef::new(a.as_slice(), N),
-        s: MatRef::new(s.as_slice(), N),
-        q: MatRef::new(q.as_slice(), N),
-        warm: warm.map(|w| MatRef::new(w.as_slice(), N)),
-    };
-    let report = solver::solve(
-        &inputs,
-        &mut MatMut::new(p.as_mut_slice(), N),
-        work.m.as_flattened_mut().as_flattened_mut(),
-        work.v.as_flattened_mut(),
-        settings,
-    )?;
-    Ok(RiccatiSolution { p, report })
+    if N <= 4 {
+        solve_in::<N, 4, 8>(a, s, q, warm, settings)
+    } else if N <= 8 {
+        solve_in::<N, 8, 16>(a, s, q, warm, settings)
+    } else if N <= MAX_DYN_ORDER {
+        solve_in::<N, 16, 32>(a, s, q, warm, settings)
+    } else {
+        Err(RiccatiError::InvalidArgument { what: "order must be at most 16" })
+    }
 }
 
 /// The stabilizing solution of AᵀP + PA + Q − PSP = 0 by the ordered Schur method (the cold
@@ -445,9 +461,20 @@ fn check_len(len: usize, needed: usize, what: &'static str) -> Result<(), Riccat
     }
 }
 
+/// Copies a column-major n×n slice into capacity-16 column storage.
+fn slice_to_storage(n: usize, m: &[f64]) -> [[f64; MAX_DYN_ORDER]; MAX_DYN_ORDER] {
+    let mut out = [[0.0; MAX_DYN_ORDER]; MAX_DYN_ORDER];
+    for (j, col) in out.iter_mut().enumerate().take(n) {
+        for (i, v) in col.iter_mut().enumerate().take(n) {
+            *v = m[i + j * n];
+        }
+    }
+    out
+}
+
 /// Dynamic-order solve: `a`, `s`, `q` (and `p_prev`, `p`) are n×n column-major slices
 /// (length ≥ n²), 1 ≤ n ≤ [`MAX_DYN_ORDER`]. Writes P into `p[..n²]`. The same algorithm as
-/// [`solve`] / [`solve_warm`], in fixed-capacity stack buffers.
+/// [`solve`] / [`solve_warm`], in capacity-16 stack storage (about 20 KiB).
 pub fn solve_dyn(
     n: usize,
     a: &[f64],
@@ -468,16 +495,24 @@ pub fn solve_dyn(
     if let Some(p0) = p_prev {
         check_len(p0.len(), n2, "the warm start has fewer than n*n entries")?;
     }
-    let mut work = [0.0f64; solver::matrix_work_len(MAX_DYN_ORDER)];
-    let mut vwork = [0.0f64; solver::vector_work_len(MAX_DYN_ORDER)];
+    let (ab, sb, qb) = (slice_to_storage(n, a), slice_to_storage(n, s), slice_to_storage(n, q));
+    let wb = p_prev.map(|w| slice_to_storage(n, w));
+    let mut pb = [[0.0; MAX_DYN_ORDER]; MAX_DYN_ORDER];
+    let mut work = solver::Workspace::<MAX_DYN_ORDER, { 2 * MAX_DYN_ORDER }>::new();
     let inputs = solver::Inputs {
         n,
-        a: MatRef::new(a, n),
-        s: MatRef::new(s, n),
-        q: MatRef::new(q, n),
-        warm: p_prev.map(|w| MatRef::new(w, n)),
+        a: MatRef::new(&ab),
+        s: MatRef::new(&sb),
+        q: MatRef::new(&qb),
+        warm: wb.as_ref().map(|w| MatRef::new(w)),
     };
-    solver::solve(&inputs, &mut MatMut::new(p, n), &mut work, &mut vwork, settings)
+    let report = solver::solve(&inputs, &mut MatMut::new(&mut pb), &mut work, settings)?;
+    for (j, col) in pb.iter().enumerate().take(n) {
+        for (i, v) in col.iter().enumerate().take(n) {
+            p[i + j * n] = *v;
+        }
+    }
+    Ok(report)
 }
 
 /// S = (2/r) B Bᵀ − (1/ρ²) L Lᵀ for column-major B (n×m) and L (n×k), into `s` (n×n).
@@ -499,16 +534,15 @@ pub fn hinf_weight_dyn(
     if !(b[..n * m].iter().all(|v| v.is_finite()) && l[..n * k].iter().all(|v| v.is_finite())) {
         return Err(RiccatiError::NonFiniteInput);
     }
-    let (br, lr) = (MatRef::new(b, n.max(1)), MatRef::new(l, n.max(1)));
     let (wb, wl) = (2.0 / r, 1.0 / (rho * rho));
     for j in 0..n {
         for i in j..n {
             let mut v = 0.0;
             for c in 0..m {
-                v += wb * br[(i, c)] * br[(j, c)];
+                v += wb * b[i + c * n] * b[j + c * n];
             }
             for c in 0..k {
-                v -= wl * lr[(i, c)] * lr[(j, c)];
+                v -= wl * l[i + c * n] * l[j + c * n];
             }
             s[i + j * n] = v;
             s[j + i * n] = v;
@@ -518,8 +552,8 @@ pub fn hinf_weight_dyn(
 }
 
 /// S = B R⁻¹ Bᵀ for column-major B (n×m) and a symmetric invertible R (m×m, possibly
-/// indefinite), into `s` (n×n), m ≤ [`MAX_DYN_INPUTS`]. A singular R (a zero pivot, or a
-/// reciprocal 1-norm condition number below 1e-14) is `InvalidArgument`.
+/// indefinite), into `s` (n×n), n ≤ [`MAX_DYN_ORDER`], m ≤ [`MAX_DYN_INPUTS`]. A singular R
+/// (a zero pivot, or a reciprocal 1-norm condition number below 1e-14) is `InvalidArgument`.
 pub fn care_weight_dyn(n: usize, m: usize, b: &[f64], r: &[f64], s: &mut [f64]) -> Result<(), RiccatiError> {
     if m == 0 || m > MAX_DYN_INPUTS || n > MAX_DYN_ORDER {
         return Err(RiccatiError::InvalidArgument { what: "B must have 1..=32 columns and at most 16 rows" });
@@ -530,49 +564,55 @@ pub fn care_weight_dyn(n: usize, m: usize, b: &[f64], r: &[f64], s: &mut [f64]) 
     if !(b[..n * m].iter().all(|v| v.is_finite()) && r[..m * m].iter().all(|v| v.is_finite())) {
         return Err(RiccatiError::NonFiniteInput);
     }
-    let mut lu = [0.0f64; MAX_DYN_INPUTS * MAX_DYN_INPUTS];
-    let mut rhs = [0.0f64; MAX_DYN_INPUTS * (MAX_DYN_ORDER + MAX_DYN_INPUTS)];
-    let (rr, br) = (MatRef::new(r, m), MatRef::new(b, n.max(1)));
-    let mut lum = MatMut::new(&mut lu, m);
-    let mut x = MatMut::new(&mut rhs, m);
+    const CAP: usize = MAX_DYN_INPUTS;
+    let mut lu = [[0.0f64; CAP]; CAP];
+    // R⁻¹ [Bᵀ, I]: m rows, n + m columns.
+    let mut x = [[0.0f64; CAP]; MAX_DYN_ORDER + CAP];
     for j in 0..m {
         for i in 0..m {
-            lum[(i, j)] = rr[(i, j)];
-            x[(i, n + j)] = if i == j { 1.0 } else { 0.0 };
+            lu[j][i] = r[i + j * m];
         }
+        x[n + j][j] = 1.0;
     }
     for j in 0..n {
         for i in 0..m {
-            x[(i, j)] = br[(j, i)];
+            x[j][i] = b[j + i * n];
         }
     }
+    let mut lum = MatMut::new(&mut lu);
     let norm_r = dense::norm_one(m, m, lum.rb());
-    if dense::gauss_solve(m, &mut lum, &mut x, n + m).is_err() {
+    let mut xm = MatMut::new(&mut x);
+    if dense::gauss_solve(m, &mut lum, &mut xm, n + m).is_err() {
         return Err(RiccatiError::InvalidArgument { what: "R is singular" });
     }
     let mut norm_inv = 0.0f64;
     for j in 0..m {
         let mut sum = 0.0;
         for i in 0..m {
-            sum += x[(i, n + j)].abs();
+            sum += xm[(i, n + j)].abs();
         }
         norm_inv = norm_inv.max(sum);
     }
     if !(1.0 / (norm_r * norm_inv) >= 1e-14) {
         return Err(RiccatiError::InvalidArgument { what: "R is singular to working precision" });
     }
-    // x[:, :n] = R⁻¹ Bᵀ; S = B (R⁻¹ Bᵀ), symmetrized.
+    // xm[:, :n] = R⁻¹ Bᵀ; S = B (R⁻¹ Bᵀ), symmetrized.
     for j in 0..n {
         for i in 0..n {
             let mut v = 0.0;
             for c in 0..m {
-                v += br[(i, c)] * x[(c, j)];
+                v += b[i + c * n] * xm[(c, j)];
             }
             s[i + j * n] = v;
         }
     }
-    let mut sm = MatMut::new(s, n.max(1));
-    dense::symmetrize(n, &mut sm);
+    for j in 0..n {
+        for i in j + 1..n {
+            let v = 0.5 * (s[i + j * n] + s[j + i * n]);
+            s[i + j * n] = v;
+            s[j + i * n] = v;
+        }
+    }
     Ok(())
 }
 

@@ -13,18 +13,18 @@ use super::lyapunov::{self, LyapunovWork};
 /// The data of one Riccati equation AᵀP + PA + Q − PSP = 0, with the norms of a cheap upper
 /// bound of the residual's scale.
 #[derive(Clone, Copy)]
-pub(crate) struct Equation<'a> {
+pub(crate) struct Equation<'a, const LD: usize> {
     pub n: usize,
-    pub a: MatRef<'a>,
-    pub s: MatRef<'a>,
-    pub q: MatRef<'a>,
+    pub a: MatRef<'a, LD>,
+    pub s: MatRef<'a, LD>,
+    pub q: MatRef<'a, LD>,
     pub norm_a: f64,
     pub norm_s: f64,
     pub norm_q: f64,
 }
 
-impl<'a> Equation<'a> {
-    pub(crate) fn new(n: usize, a: MatRef<'a>, s: MatRef<'a>, q: MatRef<'a>) -> Self {
+impl<'a, const LD: usize> Equation<'a, LD> {
+    pub(crate) fn new(n: usize, a: MatRef<'a, LD>, s: MatRef<'a, LD>, q: MatRef<'a, LD>) -> Self {
         Self {
             n,
             a,
@@ -48,7 +48,7 @@ impl<'a> Equation<'a> {
 /// componentwise magnitude of the terms of the equation, so that the rounding level of
 /// evaluating R is a small multiple of ε whatever the structure of A, S and Q.
 /// `x` and `y` are n×n scratch.
-pub(crate) fn scale(eq: &Equation<'_>, p: MatRef<'_>, x: &mut MatMut<'_>, y: &mut MatMut<'_>) -> f64 {
+pub(crate) fn scale<const LD: usize>(eq: &Equation<'_, LD>, p: MatRef<'_, LD>, x: &mut MatMut<'_, LD>, y: &mut MatMut<'_, LD>) -> f64 {
     let n = eq.n;
     // y = |S||P|.
     for j in 0..n {
@@ -85,19 +85,19 @@ pub(crate) fn scale(eq: &Equation<'_>, p: MatRef<'_>, x: &mut MatMut<'_>, y: &mu
 }
 
 /// Scratch of [`residual`]: S P and the closed loop.
-pub(crate) struct ResidualWork<'a> {
-    pub sp: MatMut<'a>,
+pub(crate) struct ResidualWork<'a, const LD: usize> {
+    pub sp: MatMut<'a, LD>,
     /// On return: the closed loop A − S P.
-    pub ac: MatMut<'a>,
+    pub ac: MatMut<'a, LD>,
     /// On return: R(P).
-    pub r: MatMut<'a>,
+    pub r: MatMut<'a, LD>,
 }
 
 /// R(P) into `w.r`, A − SP into `w.ac`; returns ‖R‖_F.
 ///
 /// Uses R = Mᵀ P + P M + Q with M = A − ½ S P (as AᵀP + PA − PSP = (A − ½SP)ᵀP + P(A − ½SP) for
 /// symmetric S and P): two n×n products.
-pub(crate) fn residual_norm(eq: &Equation<'_>, p: MatRef<'_>, w: &mut ResidualWork<'_>) -> f64 {
+pub(crate) fn residual_norm<const LD: usize>(eq: &Equation<'_, LD>, p: MatRef<'_, LD>, w: &mut ResidualWork<'_, LD>) -> f64 {
     let n = eq.n;
     dense::matmul(n, n, n, eq.s, p, &mut w.sp);
     for j in 0..n {
@@ -125,16 +125,16 @@ pub(crate) fn residual_norm(eq: &Equation<'_>, p: MatRef<'_>, w: &mut ResidualWo
 
 /// The relative residual ‖R(P)‖_F / max([`scale`], MIN_POSITIVE), with R and A − SP left in
 /// `w.res`; `x`, `y` are scratch.
-pub(crate) fn residual(eq: &Equation<'_>, p: MatRef<'_>, w: &mut ResidualWork<'_>, x: &mut MatMut<'_>, y: &mut MatMut<'_>) -> f64 {
+pub(crate) fn residual<const LD: usize>(eq: &Equation<'_, LD>, p: MatRef<'_, LD>, w: &mut ResidualWork<'_, LD>, x: &mut MatMut<'_, LD>, y: &mut MatMut<'_, LD>) -> f64 {
     let r = residual_norm(eq, p, w);
     r / scale(eq, p, x, y).max(f64::MIN_POSITIVE)
 }
 
 /// Scratch of a Newton step: the residual's, the correction and the Lyapunov solver's.
-pub(crate) struct NewtonWork<'a> {
-    pub res: ResidualWork<'a>,
-    pub delta: MatMut<'a>,
-    pub lyap: LyapunovWork<'a>,
+pub(crate) struct NewtonWork<'a, const LD: usize> {
+    pub res: ResidualWork<'a, LD>,
+    pub delta: MatMut<'a, LD>,
+    pub lyap: LyapunovWork<'a, LD>,
 }
 
 /// Counters shared by the solver's stages.
@@ -146,7 +146,7 @@ pub(crate) struct Counters {
 
 /// One Newton step from P, given `w.res` filled by [`residual`] at P: P ← P + Δ with
 /// (A − SP)ᵀΔ + Δ(A − SP) = −R(P). `Err(())` when the Lyapunov solve fails.
-pub(crate) fn step(n: usize, p: &mut MatMut<'_>, w: &mut NewtonWork<'_>, counters: &mut Counters) -> Result<(), ()> {
+pub(crate) fn step<const LD: usize>(n: usize, p: &mut MatMut<'_, LD>, w: &mut NewtonWork<'_, LD>, counters: &mut Counters) -> Result<(), ()> {
     for j in 0..n {
         for i in 0..n {
             w.res.r[(i, j)] = -w.res.r[(i, j)];
@@ -167,12 +167,12 @@ pub(crate) fn step(n: usize, p: &mut MatMut<'_>, w: &mut NewtonWork<'_>, counter
 /// Newton's method from the P in `p` until the relative residual is ≤ `tol`, at most
 /// `max_steps` steps. On `Ok(residual)`, `w.res` holds R and A − SP at the returned P.
 /// `Err(())` when the cap is hit, a Lyapunov solve fails, or the residual is not finite.
-pub(crate) fn iterate(
-    eq: &Equation<'_>,
-    p: &mut MatMut<'_>,
+pub(crate) fn iterate<const LD: usize>(
+    eq: &Equation<'_, LD>,
+    p: &mut MatMut<'_, LD>,
     max_steps: u32,
     tol: f64,
-    w: &mut NewtonWork<'_>,
+    w: &mut NewtonWork<'_, LD>,
     counters: &mut Counters,
 ) -> Result<f64, ()> {
     let n = eq.n;

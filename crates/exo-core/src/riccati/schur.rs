@@ -30,7 +30,7 @@ fn rot(x: &mut f64, y: &mut f64, c: f64, s: f64) {
 }
 
 /// Rotates rows `r1`, `r2` of `t` over the columns `c0..c1`.
-fn rot_rows(t: &mut MatMut<'_>, r1: usize, r2: usize, c0: usize, c1: usize, c: f64, s: f64) {
+fn rot_rows<const LD: usize>(t: &mut MatMut<'_, LD>, r1: usize, r2: usize, c0: usize, c1: usize, c: f64, s: f64) {
     for j in c0..c1 {
         let (mut x, mut y) = (t[(r1, j)], t[(r2, j)]);
         rot(&mut x, &mut y, c, s);
@@ -40,7 +40,7 @@ fn rot_rows(t: &mut MatMut<'_>, r1: usize, r2: usize, c0: usize, c1: usize, c: f
 }
 
 /// Rotates columns `k1`, `k2` of `t` over the rows `r0..r1`.
-fn rot_cols(t: &mut MatMut<'_>, k1: usize, k2: usize, r0: usize, r1: usize, c: f64, s: f64) {
+fn rot_cols<const LD: usize>(t: &mut MatMut<'_, LD>, k1: usize, k2: usize, r0: usize, r1: usize, c: f64, s: f64) {
     for i in r0..r1 {
         let (mut x, mut y) = (t[(i, k1)], t[(i, k2)]);
         rot(&mut x, &mut y, c, s);
@@ -224,7 +224,7 @@ pub(crate) fn lanv2(a: f64, b: f64, c: f64, d: f64) -> Lanv2 {
 /// reflectors (LAPACK dgehd2); with `z`, sets z = Q (z is overwritten, not multiplied).
 /// The reflector vectors live below the subdiagonal of `h` while they are applied and are
 /// zeroed afterwards.
-pub(crate) fn hessenberg(n: usize, h: &mut MatMut<'_>, mut z: Option<&mut MatMut<'_>>) {
+pub(crate) fn hessenberg<const LD: usize>(n: usize, h: &mut MatMut<'_, LD>, mut z: Option<&mut MatMut<'_, LD>>) {
     if let Some(z) = z.as_deref_mut() {
         for j in 0..n {
             for i in 0..n {
@@ -284,7 +284,7 @@ pub(crate) fn hessenberg(n: usize, h: &mut MatMut<'_>, mut z: Option<&mut MatMut
 /// is computed, otherwise only the diagonal blocks (the eigenvalues) are; with `z` the
 /// transformations are accumulated into it (z ← z Q). Adds the number of QR sweeps to
 /// `sweeps`; `Err(())` when an eigenvalue needs more than 30·max(10, n) sweeps.
-pub(crate) fn hqr(n: usize, h: &mut MatMut<'_>, mut z: Option<&mut MatMut<'_>>, want_t: bool, sweeps: &mut u32) -> Result<(), ()> {
+pub(crate) fn hqr<const LD: usize>(n: usize, h: &mut MatMut<'_, LD>, mut z: Option<&mut MatMut<'_, LD>>, want_t: bool, sweeps: &mut u32) -> Result<(), ()> {
     const KEXSH: usize = 10;
     const DAT1: f64 = 0.75;
     const DAT2: f64 = -0.4375;
@@ -564,7 +564,7 @@ fn sylvester_swap(d: &[[f64; 4]; 4], n1: usize, n2: usize) -> [[f64; 2]; 2] {
 }
 
 /// H = I − τ v vᵀ (v of length 3) applied from the left to rows r0..r0+3, columns c0..c1.
-fn reflect_left(t: &mut MatMut<'_>, v: &[f64; 3], tau: f64, r0: usize, c0: usize, c1: usize) {
+fn reflect_left<const LD: usize>(t: &mut MatMut<'_, LD>, v: &[f64; 3], tau: f64, r0: usize, c0: usize, c1: usize) {
     for j in c0..c1 {
         let s = tau * (v[0] * t[(r0, j)] + v[1] * t[(r0 + 1, j)] + v[2] * t[(r0 + 2, j)]);
         t[(r0, j)] -= s * v[0];
@@ -574,7 +574,7 @@ fn reflect_left(t: &mut MatMut<'_>, v: &[f64; 3], tau: f64, r0: usize, c0: usize
 }
 
 /// H = I − τ v vᵀ applied from the right to rows r0..r1, columns c0..c0+3.
-fn reflect_right(t: &mut MatMut<'_>, v: &[f64; 3], tau: f64, r0: usize, r1: usize, c0: usize) {
+fn reflect_right<const LD: usize>(t: &mut MatMut<'_, LD>, v: &[f64; 3], tau: f64, r0: usize, r1: usize, c0: usize) {
     for i in r0..r1 {
         let s = tau * (v[0] * t[(i, c0)] + v[1] * t[(i, c0 + 1)] + v[2] * t[(i, c0 + 2)]);
         t[(i, c0)] -= s * v[0];
@@ -604,7 +604,7 @@ fn local_right(d: &mut [[f64; 4]; 4], v: &[f64; 3], tau: f64, nrows: usize, c0: 
 
 /// Standardizes the 2×2 block at (j, j) of `t` and applies the rotation to the rest of `t`
 /// and to `z`.
-fn standardize(n: usize, t: &mut MatMut<'_>, z: &mut MatMut<'_>, j: usize) {
+fn standardize<const LD: usize>(n: usize, t: &mut MatMut<'_, LD>, z: &mut MatMut<'_, LD>, j: usize) {
     let r = lanv2(t[(j, j)], t[(j, j + 1)], t[(j + 1, j)], t[(j + 1, j + 1)]);
     t[(j, j)] = r.a;
     t[(j, j + 1)] = r.b;
@@ -620,7 +620,7 @@ fn standardize(n: usize, t: &mut MatMut<'_>, z: &mut MatMut<'_>, j: usize) {
 /// Swaps the adjacent diagonal blocks T11 (n1×n1 at j1) and T22 (n2×n2 at j1+n1) of the
 /// quasi-triangular `t` by an orthogonal similarity, accumulated into `z` (LAPACK dlaexc).
 /// `Err(())` if the swap is rejected by the stability test (t and z are then unchanged).
-pub(crate) fn swap_blocks(n: usize, t: &mut MatMut<'_>, z: &mut MatMut<'_>, j1: usize, n1: usize, n2: usize) -> Result<(), ()> {
+pub(crate) fn swap_blocks<const LD: usize>(n: usize, t: &mut MatMut<'_, LD>, z: &mut MatMut<'_, LD>, j1: usize, n1: usize, n2: usize) -> Result<(), ()> {
     if n1 == 0 || n2 == 0 || j1 + n1 >= n {
         return Ok(());
     }
@@ -730,7 +730,7 @@ pub(crate) fn swap_blocks(n: usize, t: &mut MatMut<'_>, z: &mut MatMut<'_>, j1: 
 
 /// Size (1 or 2) of the diagonal block that starts at row `k` of the quasi-triangular `t`.
 #[inline]
-fn block_size(n: usize, t: MatRef<'_>, k: usize) -> usize {
+fn block_size<const LD: usize>(n: usize, t: MatRef<'_, LD>, k: usize) -> usize {
     if k + 1 < n && t[(k + 1, k)] != 0.0 {
         2
     } else {
@@ -740,7 +740,7 @@ fn block_size(n: usize, t: MatRef<'_>, k: usize) -> usize {
 
 /// Moves the block starting at row `ifst` up to start at row `ilst` < `ifst` (LAPACK dtrexc,
 /// the upward case). Every block in between is swapped past it; `Err(())` on a rejected swap.
-pub(crate) fn move_block_up(n: usize, t: &mut MatMut<'_>, z: &mut MatMut<'_>, ifst: usize, ilst: usize) -> Result<(), ()> {
+pub(crate) fn move_block_up<const LD: usize>(n: usize, t: &mut MatMut<'_, LD>, z: &mut MatMut<'_, LD>, ifst: usize, ilst: usize) -> Result<(), ()> {
     let mut nbf = block_size(n, t.rb(), ifst);
     let mut here = ifst;
     while here > ilst {
@@ -777,7 +777,7 @@ pub(crate) fn move_block_up(n: usize, t: &mut MatMut<'_>, z: &mut MatMut<'_>, if
 /// Reorders the real Schur form so that the eigenvalues with Re λ < 0 come first (LAPACK
 /// dtrsen's reordering loop with `select` = "diagonal entry < 0"). Returns the number of
 /// swapped-in eigenvalues; `Err(())` on a rejected swap.
-pub(crate) fn reorder_stable(n: usize, t: &mut MatMut<'_>, z: &mut MatMut<'_>) -> Result<usize, ()> {
+pub(crate) fn reorder_stable<const LD: usize>(n: usize, t: &mut MatMut<'_, LD>, z: &mut MatMut<'_, LD>) -> Result<usize, ()> {
     let mut ks = 0usize;
     let mut k = 0usize;
     while k < n {
@@ -796,23 +796,26 @@ pub(crate) fn reorder_stable(n: usize, t: &mut MatMut<'_>, z: &mut MatMut<'_>) -
 /// Diagonal balancing of the 2m×2m Hamiltonian `h` that keeps it Hamiltonian: the LAPACK
 /// dgebal scaling loop (no permutations, radix 2, 2-norms, factor 0.95) gives D = diag(d) with
 /// D⁻¹ H D balanced, and the symplectic scaling is e_i = 2^round((log2 d_i − log2 d_{m+i})/2),
-/// D_s = diag(E, E⁻¹). Writes e into `e[..m]`; `d` is workspace of length ≥ 2m. The caller
-/// applies D_s⁻¹ H D_s by scaling the data: A' = E⁻¹AE, S' = E⁻¹SE⁻¹, Q' = EQE, whose solution
-/// is P' = EPE.
-pub(crate) fn balance_symplectic(m: usize, h: MatRef<'_>, d: &mut [f64], e: &mut [f64]) {
+/// D_s = diag(E, E⁻¹). Writes e into `e[..m]`; `dx`, `dl` (length ≥ m) hold d's two halves.
+/// The caller applies D_s⁻¹ H D_s by scaling the data: A' = E⁻¹AE, S' = E⁻¹SE⁻¹, Q' = EQE,
+/// whose solution is P' = EPE.
+pub(crate) fn balance_symplectic<const LD: usize>(m: usize, h: MatRef<'_, LD>, dx: &mut [f64], dl: &mut [f64], e: &mut [f64]) {
     const FACTOR: f64 = 0.95;
     let nn = 2 * m;
-    for v in d.iter_mut().take(nn) {
+    for v in dx.iter_mut().chain(dl.iter_mut()) {
         *v = 1.0;
     }
+    let get = |dx: &[f64], dl: &[f64], k: usize| if k < m { dx[k] } else { dl[k - m] };
     for _sweep in 0..100 {
         let mut noconv = false;
         for i in 0..nn {
+            let di = get(dx, dl, i);
             let (mut c, mut r) = (0.0, 0.0);
             for k in 0..nn {
                 if k != i {
-                    let hc = h[(k, i)] * (d[i] / d[k]);
-                    let hr = h[(i, k)] * (d[k] / d[i]);
+                    let dk = get(dx, dl, k);
+                    let hc = h[(k, i)] * (di / dk);
+                    let hr = h[(i, k)] * (dk / di);
                     c += hc * hc;
                     r += hr * hr;
                 }
@@ -843,7 +846,11 @@ pub(crate) fn balance_symplectic(m: usize, h: MatRef<'_>, d: &mut [f64], e: &mut
             if c + r >= FACTOR * s {
                 continue;
             }
-            d[i] *= f;
+            if i < m {
+                dx[i] *= f;
+            } else {
+                dl[i - m] *= f;
+            }
             noconv = true;
         }
         if !noconv {
@@ -851,7 +858,7 @@ pub(crate) fn balance_symplectic(m: usize, h: MatRef<'_>, d: &mut [f64], e: &mut
         }
     }
     for i in 0..m {
-        let lg = 0.5 * (libm::log2(d[i]) - libm::log2(d[m + i]));
+        let lg = 0.5 * (libm::log2(dx[i]) - libm::log2(dl[i]));
         e[i] = libm::exp2(libm::round(lg));
     }
 }

@@ -7,49 +7,55 @@ use super::newton::{self, Counters, Equation, NewtonWork, ResidualWork};
 use super::schur;
 use super::{RiccatiError, RiccatiReport, RiccatiSettings, SolvePath, Stage, Unstable};
 
-/// Length of the matrix workspace for order n: the Hamiltonian and its Schur vectors.
-pub(crate) const fn matrix_work_len(n: usize) -> usize {
-    8 * n * n
+/// Stack storage of one solve for orders up to NS: eight NS×NS blocks and four vectors.
+/// The MS×MS Hamiltonian and its Schur vectors (MS ≥ 2·NS) live on the cold path's own stack
+/// frame, so the warm path never touches (or zeroes) them.
+pub(crate) struct Workspace<const NS: usize, const MS: usize> {
+    small: [[[f64; NS]; NS]; 8],
+    v: [[f64; NS]; 4],
 }
 
-/// Length of the vector workspace for order n.
-pub(crate) const fn vector_work_len(n: usize) -> usize {
-    4 * n
+impl<const NS: usize, const MS: usize> Workspace<NS, MS> {
+    pub(crate) fn new() -> Self {
+        Self { small: [[[0.0; NS]; NS]; 8], v: [[0.0; NS]; 4] }
+    }
 }
 
-/// Eight n×n scratch blocks carved from the matrix workspace (after the Schur phase).
-struct Blocks<'a> {
-    b: [MatMut<'a>; 8],
+/// Eight n×n scratch blocks.
+fn blocks<const NS: usize>(small: &mut [[[f64; NS]; NS]; 8]) -> [MatMut<'_, NS>; 8] {
+    let [b0, b1, b2, b3, b4, b5, b6, b7] = small;
+    [
+        MatMut::new(b0),
+        MatMut::new(b1),
+        MatMut::new(b2),
+        MatMut::new(b3),
+        MatMut::new(b4),
+        MatMut::new(b5),
+        MatMut::new(b6),
+        MatMut::new(b7),
+    ]
 }
 
-fn blocks(n: usize, work: &mut [f64]) -> Option<Blocks<'_>> {
-    let n2 = n * n;
-    let mut it = work.chunks_exact_mut(n2);
-    let mut next = || it.next().map(|c| MatMut::new(c, n));
-    Some(Blocks { b: [next()?, next()?, next()?, next()?, next()?, next()?, next()?, next()?] })
-}
-
-/// The inputs of one solve, already checked for size.
-pub(crate) struct Inputs<'a> {
+/// The inputs of one solve (n×n views).
+pub(crate) struct Inputs<'a, const NS: usize> {
     pub n: usize,
-    pub a: MatRef<'a>,
-    pub s: MatRef<'a>,
-    pub q: MatRef<'a>,
-    pub warm: Option<MatRef<'a>>,
+    pub a: MatRef<'a, NS>,
+    pub s: MatRef<'a, NS>,
+    pub q: MatRef<'a, NS>,
+    pub warm: Option<MatRef<'a, NS>>,
 }
 
-/// Solves AᵀP + PA + Q − PSP = 0 into `p` (n×n, ld n). `work` ≥ 8n², `vwork` ≥ 4n.
-pub(crate) fn solve(
-    inputs: &Inputs<'_>,
-    p: &mut MatMut<'_>,
-    work: &mut [f64],
-    vwork: &mut [f64],
+/// Solves AᵀP + PA + Q − PSP = 0 into `p`.
+pub(crate) fn solve<const NS: usize, const MS: usize>(
+    inputs: &Inputs<'_, NS>,
+    p: &mut MatMut<'_, NS>,
+    work: &mut Workspace<NS, MS>,
     settings: &RiccatiSettings,
 ) -> Result<RiccatiReport, RiccatiError> {
     settings.validate()?;
     let n = inputs.n;
-    if n == 0 || work.len() < matrix_work_len(n) || vwork.len() < vector_work_len(n) {
-        return Err(RiccatiError::InvalidArgument { what: "workspace too small for the order" });
+    if n == 0 || n > NS || 2 * n > MS {
+        return Err(RiccatiError::InvalidArgument { what: "order exceeds the workspace capacity" });
     }
     if !(dense::all_finite(n, n, inputs.a) && dense::all_finite(n, n, inputs.s) && dense::all_finite(n, n, inputs.q)) {
         return Err(RiccatiError::NonFiniteInput);
@@ -60,19 +66,17 @@ pub(crate) fn solve(
         if dense::all_finite(n, n, p0) {
             dense::copy(n, n, p0, p);
             dense::symmetrize(n, p);
-            match warm(&eq, p, work, vwork, settings, &mut counters) {
-                Ok(Some(report)) => return Ok(report),
-                Ok(None) => {}
-                Err(e) => return Err(e),
+            if let Some(report) = warm(&eq, p, work, settings, &mut counters) {
+                return Ok(report);
             }
         }
-        return cold(&eq, p, work, vwork, settings, counters, true);
+        return cold(&eq, p, work, settings, counters, true);
     }
-    cold(&eq, p, work, vwork, settings, counters, false)
+    cold(&eq, p, work, settings, counters, false)
 }
 
 /// max Re λ(F) of the n×n `f`, by the eigenvalue-only QR iteration in `t`.
-fn max_real_eigenvalue(n: usize, f: MatRef<'_>, t: &mut MatMut<'_>, counters: &mut Counters) -> Result<f64, RiccatiError> {
+fn max_real_eigenvalue<const NS: usize>(n: usize, f: MatRef<'_, NS>, t: &mut MatMut<'_, NS>, counters: &mut Counters) -> Result<f64, RiccatiError> {
     dense::copy(n, n, f, t);
     schur::hessenberg(n, t, None);
     schur::hqr(n, t, None, false, &mut counters.sweeps)
@@ -85,12 +89,11 @@ fn max_real_eigenvalue(n: usize, f: MatRef<'_>, t: &mut MatMut<'_>, counters: &m
 }
 
 /// (λ_min, λ_max) of the symmetric `p`.
-fn eigen_range(n: usize, p: MatRef<'_>, t: &mut MatMut<'_>, vwork: &mut [f64]) -> Result<(f64, f64), RiccatiError> {
+fn eigen_range<const NS: usize>(n: usize, p: MatRef<'_, NS>, t: &mut MatMut<'_, NS>, d: &mut [f64], e: &mut [f64]) -> Result<(f64, f64), RiccatiError> {
     dense::copy(n, n, p, t);
-    let (d, rest) = vwork.split_at_mut(n);
-    dense::symmetric_eigenvalues(n, t, d, rest).map_err(|()| RiccatiError::NoConvergence { stage: Stage::SymmetricEigen })?;
+    dense::symmetric_eigenvalues(n, t, d, e).map_err(|()| RiccatiError::NoConvergence { stage: Stage::SymmetricEigen })?;
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    for v in d.iter() {
+    for v in d.iter().take(n) {
         lo = lo.min(*v);
         hi = hi.max(*v);
     }
@@ -102,37 +105,28 @@ fn positive_definite(settings: &RiccatiSettings, lo: f64, hi: f64) -> bool {
     lo > settings.pd_rtol * hi.abs() && lo > 0.0
 }
 
-/// The warm path: Newton from the given P. `Ok(None)` means "fall back to Schur".
-fn warm(
-    eq: &Equation<'_>,
-    p: &mut MatMut<'_>,
-    work: &mut [f64],
-    vwork: &mut [f64],
+/// The warm path: Newton from the given P. `None` means "fall back to Schur".
+fn warm<const NS: usize, const MS: usize>(
+    eq: &Equation<'_, NS>,
+    p: &mut MatMut<'_, NS>,
+    work: &mut Workspace<NS, MS>,
     settings: &RiccatiSettings,
     counters: &mut Counters,
-) -> Result<Option<RiccatiReport>, RiccatiError> {
+) -> Option<RiccatiReport> {
     let n = eq.n;
-    let Some(Blocks { b: [sp, ac, r, delta, t, u, w, spare] }) = blocks(n, work) else {
-        return Err(RiccatiError::InvalidArgument { what: "workspace too small for the order" });
-    };
-    let mut spare = spare;
+    let [sp, ac, r, delta, t, u, w, mut spare] = blocks(&mut work.small);
+    let [d, e, _, _] = &mut work.v;
     let mut nw = NewtonWork { res: ResidualWork { sp, ac, r }, delta, lyap: LyapunovWork { t, u, w } };
-    let Ok(residual) = newton::iterate(eq, p, settings.max_newton_steps, settings.warm_tol, &mut nw, counters) else {
-        return Ok(None);
-    };
-    let Ok(max_real) = max_real_eigenvalue(n, nw.res.ac.rb(), &mut spare, counters) else {
-        return Ok(None);
-    };
+    let residual = newton::iterate(eq, p, settings.max_newton_steps, settings.warm_tol, &mut nw, counters).ok()?;
+    let max_real = max_real_eigenvalue(n, nw.res.ac.rb(), &mut spare, counters).ok()?;
     if !(max_real < 0.0) {
-        return Ok(None);
+        return None;
     }
-    let Ok((lo, hi)) = eigen_range(n, p.rb(), &mut spare, vwork) else {
-        return Ok(None);
-    };
+    let (lo, hi) = eigen_range(n, p.rb(), &mut spare, d, e).ok()?;
     if settings.require_positive_definite && !positive_definite(settings, lo, hi) {
-        return Ok(None);
+        return None;
     }
-    Ok(Some(RiccatiReport {
+    Some(RiccatiReport {
         residual,
         min_eig_p: lo,
         max_eig_p: hi,
@@ -142,39 +136,38 @@ fn warm(
         path: SolvePath::Warm,
         rcond: f64::NAN,
         imaginary_axis_distance: f64::NAN,
-    }))
+    })
 }
 
 /// The ordered Schur method (Laub 1979), then the optional Newton refinement and the checks.
-fn cold(
-    eq: &Equation<'_>,
-    p: &mut MatMut<'_>,
-    work: &mut [f64],
-    vwork: &mut [f64],
+fn cold<const NS: usize, const MS: usize>(
+    eq: &Equation<'_, NS>,
+    p: &mut MatMut<'_, NS>,
+    work: &mut Workspace<NS, MS>,
     settings: &RiccatiSettings,
     mut counters: Counters,
     after_warm: bool,
 ) -> Result<RiccatiReport, RiccatiError> {
     let n = eq.n;
     let nn = 2 * n;
-    let (hbuf, zbuf) = work.split_at_mut(4 * n * n);
-    let (e, vrest) = vwork.split_at_mut(n);
+    let Workspace { small, v } = work;
+    let [e, d1, d2, d3] = v;
     let (a, s, q) = (eq.a, eq.s, eq.q);
+    let mut hbuf = [[0.0f64; MS]; MS];
+    let mut zbuf = [[0.0f64; MS]; MS];
+    let mut h = MatMut::new(&mut hbuf);
+    let mut z = MatMut::new(&mut zbuf);
 
     // The Hamiltonian, optionally balanced by D = diag(E, E⁻¹).
     for v in e.iter_mut() {
         *v = 1.0;
     }
-    {
-        let mut h = MatMut::new(hbuf, nn);
+    build_hamiltonian(n, a, s, q, e, &mut h);
+    if settings.balance {
+        // d1, d2 hold the 2n general scaling factors.
+        schur::balance_symplectic(n, h.rb(), d1, d2, e);
         build_hamiltonian(n, a, s, q, e, &mut h);
-        if settings.balance {
-            schur::balance_symplectic(n, h.rb(), vrest, e);
-            build_hamiltonian(n, a, s, q, e, &mut h);
-        }
     }
-    let mut h = MatMut::new(hbuf, nn);
-    let mut z = MatMut::new(zbuf, nn);
     let hnorm = dense::frobenius(nn, nn, h.rb());
     schur::hessenberg(nn, &mut h, Some(&mut z));
     schur::hqr(nn, &mut h, Some(&mut z), true, &mut counters.sweeps)
@@ -211,9 +204,12 @@ fn cold(
     // P' = U21 U11⁻¹: solve U11ᵀ [P'ᵀ, W] = [U21ᵀ, I], so W = U11⁻ᵀ and ‖U11⁻¹‖₁ = ‖W‖_∞.
     let rcond;
     {
-        let (lu_buf, rhs_buf) = hbuf.split_at_mut(n * n);
-        let mut lu = MatMut::new(lu_buf, n);
-        let mut rhs = MatMut::new(rhs_buf, n);
+        let (lu_cols, rest) = small.split_at_mut(1);
+        let [lu_block] = lu_cols else {
+            return Err(RiccatiError::InvalidArgument { what: "workspace" });
+        };
+        let mut lu = MatMut::new(lu_block);
+        let mut rhs = MatMut::new(rest.as_flattened_mut());
         for j in 0..n {
             for i in 0..n {
                 lu[(i, j)] = z[(j, i)];
@@ -249,10 +245,7 @@ fn cold(
         return Err(RiccatiError::IllConditioned { rcond, residual: f64::NAN });
     }
 
-    let Some(Blocks { b: [sp, ac, r, delta, t, u, w, spare] }) = blocks(n, work) else {
-        return Err(RiccatiError::InvalidArgument { what: "workspace too small for the order" });
-    };
-    let mut spare = spare;
+    let [sp, ac, r, delta, t, u, w, mut spare] = blocks(small);
     let mut nw = NewtonWork { res: ResidualWork { sp, ac, r }, delta, lyap: LyapunovWork { t, u, w } };
     let mut residual = newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t);
     let mut refined = false;
@@ -272,7 +265,7 @@ fn cold(
         }
     }
     let max_real = max_real_eigenvalue(n, nw.res.ac.rb(), &mut spare, &mut counters)?;
-    let (lo, hi) = eigen_range(n, p.rb(), &mut spare, vrest)?;
+    let (lo, hi) = eigen_range(n, p.rb(), &mut spare, d1, d3)?;
     if !(residual <= settings.max_residual) {
         return Err(RiccatiError::IllConditioned { rcond, residual });
     }
@@ -308,7 +301,14 @@ fn cold(
 }
 
 /// H = [[A', −S'], [−Q', −A'ᵀ]] with A' = E⁻¹AE, S' = E⁻¹SE⁻¹, Q' = EQE (E = diag(e)).
-fn build_hamiltonian(n: usize, a: MatRef<'_>, s: MatRef<'_>, q: MatRef<'_>, e: &[f64], h: &mut MatMut<'_>) {
+fn build_hamiltonian<const NS: usize, const MS: usize>(
+    n: usize,
+    a: MatRef<'_, NS>,
+    s: MatRef<'_, NS>,
+    q: MatRef<'_, NS>,
+    e: &[f64],
+    h: &mut MatMut<'_, MS>,
+) {
     for j in 0..n {
         for i in 0..n {
             let (ei, ej) = (e[i], e[j]);

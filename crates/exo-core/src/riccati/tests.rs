@@ -38,8 +38,8 @@ fn schur_of<const M: usize>(h: &SMatrix<f64, M, M>) -> (SMatrix<f64, M, M>, SMat
     let mut t = *h;
     let mut z = SMatrix::<f64, M, M>::zeros();
     {
-        let mut tm = MatMut::new(t.as_mut_slice(), M);
-        let mut zm = MatMut::new(z.as_mut_slice(), M);
+        let mut tm = MatMut::new(&mut t.data.0);
+        let mut zm = MatMut::new(&mut z.data.0);
         schur::hessenberg(M, &mut tm, Some(&mut zm));
         let mut sweeps = 0;
         ok(schur::hqr(M, &mut tm, Some(&mut zm), true, &mut sweeps));
@@ -211,8 +211,8 @@ fn run_reorder<const M: usize>(rng: &mut Lcg, spec: &[(f64, f64)]) {
     let (mut t, mut z) = schur_of(&h);
     let stable_expected: usize = spec.iter().filter(|b| b.0 < 0.0).map(|b| if b.1 == 0.0 { 1 } else { 2 }).sum();
     {
-        let mut tm = MatMut::new(t.as_mut_slice(), M);
-        let mut zm = MatMut::new(z.as_mut_slice(), M);
+        let mut tm = MatMut::new(&mut t.data.0);
+        let mut zm = MatMut::new(&mut z.data.0);
         let k = ok(schur::reorder_stable(M, &mut tm, &mut zm));
         assert_eq!(k, stable_expected);
     }
@@ -232,38 +232,52 @@ fn run_reorder<const M: usize>(rng: &mut Lcg, spec: &[(f64, f64)]) {
     assert!(d < 1e-10, "eigenvalues moved by {d:e}");
 }
 
+fn lyapunov_case<const M: usize>(rng: &mut Lcg, trial: usize) {
+    // A stable F: negative definite symmetric part plus a skew part (non-normal for trial > 0).
+    let g: SMatrix<f64, M, M> = rng.matrix(1.5);
+    let k: SMatrix<f64, M, M> = rng.matrix(3.0 * (trial % 4) as f64);
+    let f = -(g * g.transpose()) - SMatrix::<f64, M, M>::identity() * 0.1 + (k - k.transpose());
+    let c = rng.symmetric::<M>(2.0);
+    let mut x = SMatrix::<f64, M, M>::zeros();
+    let mut t = SMatrix::<f64, M, M>::zeros();
+    let mut u = SMatrix::<f64, M, M>::zeros();
+    let mut w = SMatrix::<f64, M, M>::zeros();
+    let info = {
+        let mut work = lyapunov::LyapunovWork {
+            t: MatMut::new(&mut t.data.0),
+            u: MatMut::new(&mut u.data.0),
+            w: MatMut::new(&mut w.data.0),
+        };
+        ok(lyapunov::solve(M, MatRef::new(&f.data.0), MatRef::new(&c.data.0), &mut MatMut::new(&mut x.data.0), &mut work))
+    };
+    let res = (f.transpose() * x + x * f - c).norm() / (2.0 * f.norm() * x.norm() + c.norm());
+    assert!(res < 1e-15 * M as f64, "Lyapunov residual {res:e} at n = {M}");
+    assert_eq!(x, x.transpose());
+    // Kronecker form up to n = 4, Bartels–Stewart (with QR sweeps) above.
+    assert_eq!(info.sweeps == 0, M <= lyapunov::KRONECKER_MAX_ORDER);
+}
+
 #[test]
 fn lyapunov_solver_residual() {
     let mut rng = Lcg(31);
-    for trial in 0..500 {
-        // A stable F: shift a random matrix left of its spectral abscissa.
-        let m: SMatrix<f64, 5, 5> = rng.matrix(3.0);
-        let shift = m.complex_eigenvalues().iter().map(|e| e.re).fold(f64::NEG_INFINITY, f64::max);
-        let f = m - SMatrix::<f64, 5, 5>::identity() * (shift + 0.1 + (trial % 7) as f64);
-        let c = rng.symmetric::<5>(2.0);
-        let mut x = SMatrix::<f64, 5, 5>::zeros();
-        let mut t = SMatrix::<f64, 5, 5>::zeros();
-        let mut u = SMatrix::<f64, 5, 5>::zeros();
-        let mut w = SMatrix::<f64, 5, 5>::zeros();
-        let info = {
-            let mut work = lyapunov::LyapunovWork {
-                t: MatMut::new(t.as_mut_slice(), 5),
-                u: MatMut::new(u.as_mut_slice(), 5),
-                w: MatMut::new(w.as_mut_slice(), 5),
-            };
-            ok(lyapunov::solve(
-                5,
-                MatRef::new(f.as_slice(), 5),
-                MatRef::new(c.as_slice(), 5),
-                &mut MatMut::new(x.as_mut_slice(), 5),
-                &mut work,
-            ))
-        };
-        let res = (f.transpose() * x + x * f - c).norm() / (2.0 * f.norm() * x.norm() + c.norm());
-        assert!(res < 1e-15 * 5.0, "Lyapunov residual {res:e}");
-        assert_eq!(x, x.transpose());
-        assert!(info.max_real < 0.0);
+    for trial in 0..300 {
+        lyapunov_case::<2>(&mut rng, trial);
+        lyapunov_case::<4>(&mut rng, trial);
+        lyapunov_case::<5>(&mut rng, trial);
+        lyapunov_case::<9>(&mut rng, trial);
     }
+    // A singular operator (λ_i + λ_j = 0) is reported, not solved.
+    let f = SMatrix::<f64, 2, 2>::new(1.0, 0.0, 0.0, -1.0);
+    let c = SMatrix::<f64, 2, 2>::identity();
+    let mut x = SMatrix::<f64, 2, 2>::zeros();
+    let (mut t, mut u, mut w) = (x, x, x);
+    let mut work = lyapunov::LyapunovWork {
+        t: MatMut::new(&mut t.data.0),
+        u: MatMut::new(&mut u.data.0),
+        w: MatMut::new(&mut w.data.0),
+    };
+    let r = lyapunov::solve(2, MatRef::new(&f.data.0), MatRef::new(&c.data.0), &mut MatMut::new(&mut x.data.0), &mut work);
+    assert_eq!(r, Err(lyapunov::LyapunovError::Singular));
 }
 
 #[test]
@@ -279,7 +293,7 @@ fn symmetric_eigenvalues_match_nalgebra() {
         reference.sort_by(f64::total_cmp);
         let mut work = a;
         let (mut d, mut e) = ([0.0; 6], [0.0; 6]);
-        ok(dense::symmetric_eigenvalues(6, &mut MatMut::new(work.as_mut_slice(), 6), &mut d, &mut e));
+        ok(dense::symmetric_eigenvalues(6, &mut MatMut::new(&mut work.data.0), &mut d, &mut e));
         d.sort_by(f64::total_cmp);
         for (x, y) in d.iter().zip(&reference) {
             assert!((x - y).abs() <= 1e-13 * a.norm(), "{x} vs {y}");
@@ -455,52 +469,4 @@ fn random_lqr_and_hinf_problems_have_small_residuals() {
         }
     }
     assert!(solved > 300, "only {solved} of 400 solved");
-}
-
-
-#[test]
-fn zz_sweeps() {
-    let model = ok(Exoskeleton::new(ExoParams::adult_default()));
-    let q = Mat4::from_diagonal(&Vec4::new(100.0, 1.0, 100.0, 1.0));
-    for t in [0.0, 0.1, 0.3, 0.5] {
-        let w = 2.0 * core::f64::consts::PI;
-        let x = Vec4::new(0.4 * (w * t as f64).sin(), 0.4 * w * (w * t as f64).cos(), 0.6 * (1.0 - (w * t as f64).cos()), 0.6 * w * (w * t as f64).sin());
-        let lin = ok(model.jacobians(&x, &Vec2::new(5.0, -2.0)));
-        let s = ok(hinf_weight(&lin.b, 0.01, 5.0, &Mat4::identity()));
-        let mut h = SMatrix::<f64, 8, 8>::zeros();
-        h.fixed_view_mut::<4, 4>(0, 0).copy_from(&lin.a);
-        h.fixed_view_mut::<4, 4>(0, 4).copy_from(&(-s));
-        h.fixed_view_mut::<4, 4>(4, 0).copy_from(&(-q));
-        h.fixed_view_mut::<4, 4>(4, 4).copy_from(&(-lin.a.transpose()));
-        let mut tt = h;
-        let mut z = SMatrix::<f64, 8, 8>::zeros();
-        let mut sweeps = 0;
-        {
-            let mut tm = MatMut::new(tt.as_mut_slice(), 8);
-            let mut zm = MatMut::new(z.as_mut_slice(), 8);
-            schur::hessenberg(8, &mut tm, Some(&mut zm));
-            ok(schur::hqr(8, &mut tm, Some(&mut zm), true, &mut sweeps));
-        }
-        let sol = ok(solve(&lin.a, &s, &q, &RiccatiSettings { refine: false, ..RiccatiSettings::default() }));
-        println!("t={t} ham sweeps {sweeps}, total {} eig {:?}", sol.report.qr_sweeps, quasi_triangular_eigenvalues(&tt));
-    }
-}
-
-#[test]
-fn zz_warm_steps() {
-    let model = ok(Exoskeleton::new(ExoParams::adult_default()));
-    let q = Mat4::from_diagonal(&Vec4::new(100.0, 1.0, 100.0, 1.0));
-    let state = |t: f64| {
-        let w = 2.0 * core::f64::consts::PI;
-        Vec4::new(0.4 * (w * t).sin(), 0.4 * w * (w * t).cos(), 0.6 * (1.0 - (w * t).cos()), 0.6 * w * (w * t).sin())
-    };
-    let lin = |x: Vec4| {
-        let lin = ok(model.jacobians(&x, &Vec2::new(5.0, -2.0)));
-        (lin.a, ok(hinf_weight(&lin.b, 0.01, 5.0, &Mat4::identity())))
-    };
-    let (a0, s0) = lin(state(0.299));
-    let (a, s) = lin(state(0.3));
-    let prev = ok(solve(&a0, &s0, &q, &RiccatiSettings::default()));
-    let w = ok(solve_warm(&a, &s, &q, &prev.p, &RiccatiSettings::default()));
-    println!("{:?}\n{:?}", prev.report, w.report);
 }
