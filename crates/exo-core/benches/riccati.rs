@@ -31,6 +31,13 @@ fn problem() -> (Mat4, Mat4, Mat4, Mat4) {
 }
 
 fn bench(c: &mut Criterion) {
+    if std::env::var("FTZ").is_ok() {
+        #[allow(deprecated)]
+        unsafe {
+            use std::arch::x86_64::{_mm_getcsr, _mm_setcsr};
+            _mm_setcsr(_mm_getcsr() | 0x8040);
+        }
+    }
     let (a, s, q, p_prev) = problem();
     let settings = RiccatiSettings::default();
     let mut group = c.benchmark_group("riccati_n4");

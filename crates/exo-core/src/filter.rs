@@ -87,7 +87,7 @@ fn symmetric<const N: usize>(m: &SMatrix<f64, N, N>, field: &'static str) -> Res
 
 /// A symmetric positive semidefinite 4×4 matrix: smallest eigenvalue ≥ −1e-12 of the largest
 /// entry.
-fn psd(m: &Mat4, field: &'static str) -> Result<Mat4, ParamError> {
+pub(crate) fn psd(m: &Mat4, field: &'static str) -> Result<Mat4, ParamError> {
     let s = symmetric(m, field)?;
     let allowed = "symmetric positive semidefinite (the value is the smallest eigenvalue)";
     let lowest = SymmetricEigen::try_new(s, f64::EPSILON, 1000)

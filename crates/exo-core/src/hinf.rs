@@ -115,19 +115,10 @@ fn finite<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> bool {
     m.iter().all(|v| v.is_finite())
 }
 
-fn is_symmetric_psd(m: &Mat4) -> bool {
-    let scale = m.abs().max().max(f64::MIN_POSITIVE);
-    if (m - m.transpose()).abs().max() > 1e-12 * scale {
-        return false;
-    }
-    let eig = nalgebra::SymmetricEigen::new(*m).eigenvalues;
-    eig.iter().all(|&v| v >= -1e-12 * scale)
-}
-
 impl HinfSettings {
     pub fn validate(&self) -> Result<(), ConfigError> {
         let fail = |name, allowed| Err(ConfigError::Setting { name, allowed });
-        if !(finite(&self.q) && is_symmetric_psd(&self.q)) {
+        if !finite(&self.q) || crate::filter::psd(&self.q, "Q").is_err() {
             return fail("Q", "finite, symmetric positive semidefinite 4x4");
         }
         if !(self.r.is_finite() && self.r > 0.0) {
@@ -181,7 +172,7 @@ impl HinfController {
         let controller = Self { model, settings, last, u_prev: u0 };
         if settings.sampled_check == SampledCheck::Refuse {
             let spectral_radius = controller.sampled_spectral_radius(&x0, &u0)?;
-            if !(spectral_radius < 1.0) {
+            if spectral_radius.is_nan() || spectral_radius >= 1.0 {
                 return Err(ConfigError::SampledUnstable { spectral_radius });
             }
         }

@@ -193,7 +193,7 @@ impl<T: Trajectory> ExoController<T> {
         let estimator = filter.status();
         if out.status != ControlStatus::Ok || estimator != EstimatorStatus::Ok {
             UpdateStatus::Degraded { controller: out.status, estimator }
-        } else if !((dt - self.period).abs() <= 0.01 * self.period) {
+        } else if dt.is_nan() || (dt - self.period).abs() > 0.01 * self.period {
             UpdateStatus::PeriodMismatch
         } else {
             UpdateStatus::Ok

@@ -111,7 +111,7 @@ impl Exoskeleton {
     /// M(q)⁻¹ by the 2×2 adjugate, refusing a determinant that is not safely positive.
     fn inverse_mass(&self, m: &Mat2) -> Result<Mat2, ModelError> {
         let det = m[(0, 0)] * m[(1, 1)] - m[(0, 1)] * m[(1, 0)];
-        if !(det > 64.0 * f64::EPSILON * m[(0, 0)] * m[(1, 1)]) {
+        if det.is_nan() || det <= 64.0 * f64::EPSILON * m[(0, 0)] * m[(1, 1)] {
             return Err(ModelError::SingularMassMatrix { det });
         }
         Ok(Matrix2::new(m[(1, 1)], -m[(0, 1)], -m[(1, 0)], m[(0, 0)]) / det)

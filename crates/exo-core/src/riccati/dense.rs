@@ -82,6 +82,7 @@ pub(crate) fn hypot(a: f64, b: f64) -> f64 {
 }
 
 /// `dst = src` on the leading `rows × cols` block.
+#[inline]
 pub(crate) fn copy<const L1: usize, const L2: usize>(rows: usize, cols: usize, src: MatRef<'_, L1>, dst: &mut MatMut<'_, L2>) {
     for j in 0..cols {
         for i in 0..rows {
@@ -91,6 +92,7 @@ pub(crate) fn copy<const L1: usize, const L2: usize>(rows: usize, cols: usize, s
 }
 
 /// `c = a b` with `a` m×k and `b` k×p.
+#[inline]
 pub(crate) fn matmul<const LD: usize>(m: usize, k: usize, p: usize, a: MatRef<'_, LD>, b: MatRef<'_, LD>, c: &mut MatMut<'_, LD>) {
     for j in 0..p {
         for i in 0..m {
@@ -108,6 +110,7 @@ pub(crate) fn matmul<const LD: usize>(m: usize, k: usize, p: usize, a: MatRef<'_
 }
 
 /// `c = aᵀ b` with `a` k×m and `b` k×p.
+#[inline]
 pub(crate) fn matmul_tn<const LD: usize>(m: usize, k: usize, p: usize, a: MatRef<'_, LD>, b: MatRef<'_, LD>, c: &mut MatMut<'_, LD>) {
     for j in 0..p {
         for i in 0..m {
@@ -121,6 +124,7 @@ pub(crate) fn matmul_tn<const LD: usize>(m: usize, k: usize, p: usize, a: MatRef
 }
 
 /// `c = a bᵀ` with `a` m×k and `b` p×k.
+#[inline]
 pub(crate) fn matmul_nt<const LD: usize>(m: usize, k: usize, p: usize, a: MatRef<'_, LD>, b: MatRef<'_, LD>, c: &mut MatMut<'_, LD>) {
     for j in 0..p {
         for i in 0..m {
@@ -138,6 +142,7 @@ pub(crate) fn matmul_nt<const LD: usize>(m: usize, k: usize, p: usize, a: MatRef
 }
 
 /// Frobenius norm of the leading `rows × cols` block.
+#[inline]
 pub(crate) fn frobenius<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_, LD>) -> f64 {
     let mut s = 0.0;
     for j in 0..cols {
@@ -149,6 +154,7 @@ pub(crate) fn frobenius<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_,
 }
 
 /// Whether every entry of the leading `rows × cols` block is finite.
+#[inline]
 pub(crate) fn all_finite<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_, LD>) -> bool {
     let mut s = 0.0;
     for j in 0..cols {
@@ -160,6 +166,7 @@ pub(crate) fn all_finite<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_
 }
 
 /// `a ← (a + aᵀ)/2` on the leading n×n block.
+#[inline]
 pub(crate) fn symmetrize<const LD: usize>(n: usize, a: &mut MatMut<'_, LD>) {
     for j in 0..n {
         for i in j + 1..n {
@@ -171,6 +178,7 @@ pub(crate) fn symmetrize<const LD: usize>(n: usize, a: &mut MatMut<'_, LD>) {
 }
 
 /// The 1-norm (largest column sum) of the leading `rows × cols` block.
+#[inline]
 pub(crate) fn norm_one<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_, LD>) -> f64 {
     let mut best = 0.0f64;
     for j in 0..cols {
@@ -184,6 +192,7 @@ pub(crate) fn norm_one<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_, 
 }
 
 /// The ∞-norm (largest row sum) of the leading `rows × cols` block.
+#[inline]
 pub(crate) fn norm_inf<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_, LD>) -> f64 {
     let mut best = 0.0f64;
     for i in 0..rows {

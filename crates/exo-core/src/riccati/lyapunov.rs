@@ -151,7 +151,7 @@ fn packed(p: usize, q: usize) -> usize {
 
 /// Fᵀ X + X F = C for n ≤ [`KRONECKER_MAX_ORDER`] by the symmetric Kronecker form.
 fn kronecker<const LD: usize>(n: usize, f: MatRef<'_, LD>, c: MatRef<'_, LD>, x: &mut MatMut<'_, LD>) -> Result<(), LyapunovError> {
-    let n = n.min(KRONECKER_MAX_ORDER);
+    let n = if n == LD { LD.min(KRONECKER_MAX_ORDER) } else { n.min(KRONECKER_MAX_ORDER) };
     let dim = n * (n + 1) / 2;
     let mut k = [[0.0f64; KDIM]; KDIM];
     let mut b = [0.0f64; KDIM];
@@ -166,12 +166,17 @@ fn kronecker<const LD: usize>(n: usize, f: MatRef<'_, LD>, c: MatRef<'_, LD>, x:
             b[row] = c[(i, j)];
         }
     }
-    for row in k.iter().take(dim) {
-        for v in row.iter().take(dim) {
-            big = big.max(v.abs());
+    // Scale of the system: every coefficient is a sum of at most 2 entries of F (4 on the
+    // diagonal), so ‖K‖_max ≤ 4 max|F|.
+    for j in 0..n {
+        for i in 0..n {
+            let v = f[(i, j)].abs();
+            if v > big {
+                big = v;
+            }
         }
     }
-    let tiny = f64::EPSILON * big * dim as f64;
+    let tiny = f64::EPSILON * 4.0 * big * dim as f64;
     for col in 0..dim {
         let mut piv = col;
         let mut best = k[col][col].abs();

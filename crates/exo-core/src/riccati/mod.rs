@@ -342,7 +342,7 @@ pub fn hinf_weight<const N: usize, const M: usize, const K: usize>(
     Ok((s + s.transpose()) * 0.5)
 }
 
-/// Copies an N×N matrix into NS-capacity column storage.
+/// Copies an N×N matrix into NS×NS column storage (N = NS on every path that runs).
 fn to_storage<const N: usize, const NS: usize>(m: &SMatrix<f64, N, N>) -> [[f64; NS]; NS] {
     let mut out = [[0.0; NS]; NS];
     for (j, col) in out.iter_mut().enumerate().take(N) {
@@ -376,8 +376,9 @@ fn solve_in<const N: usize, const NS: usize, const MS: usize>(
     Ok(RiccatiSolution { p, report })
 }
 
-/// The fixed-size entry: storage of capacity 4, 8 or 16 (Hamiltonian 8, 16 or 32), chosen
-/// at compile time from N, so the kernels run with compile-time leading dimensions.
+/// The fixed-size entry: the engine instantiated for exactly N (Hamiltonian 2N), chosen at
+/// compile time (`N` is a constant, so only one arm survives), so every kernel runs with
+/// compile-time sizes.
 fn solve_fixed<const N: usize>(
     a: &SMatrix<f64, N, N>,
     s: &SMatrix<f64, N, N>,
@@ -385,14 +386,24 @@ fn solve_fixed<const N: usize>(
     warm: Option<&SMatrix<f64, N, N>>,
     settings: &RiccatiSettings,
 ) -> Result<RiccatiSolution<N>, RiccatiError> {
-    if N <= 4 {
-        solve_in::<N, 4, 8>(a, s, q, warm, settings)
-    } else if N <= 8 {
-        solve_in::<N, 8, 16>(a, s, q, warm, settings)
-    } else if N <= MAX_DYN_ORDER {
-        solve_in::<N, 16, 32>(a, s, q, warm, settings)
-    } else {
-        Err(RiccatiError::InvalidArgument { what: "order must be at most 16" })
+    match N {
+        1 => solve_in::<N, 1, 2>(a, s, q, warm, settings),
+        2 => solve_in::<N, 2, 4>(a, s, q, warm, settings),
+        3 => solve_in::<N, 3, 6>(a, s, q, warm, settings),
+        4 => solve_in::<N, 4, 8>(a, s, q, warm, settings),
+        5 => solve_in::<N, 5, 10>(a, s, q, warm, settings),
+        6 => solve_in::<N, 6, 12>(a, s, q, warm, settings),
+        7 => solve_in::<N, 7, 14>(a, s, q, warm, settings),
+        8 => solve_in::<N, 8, 16>(a, s, q, warm, settings),
+        9 => solve_in::<N, 9, 18>(a, s, q, warm, settings),
+        10 => solve_in::<N, 10, 20>(a, s, q, warm, settings),
+        11 => solve_in::<N, 11, 22>(a, s, q, warm, settings),
+        12 => solve_in::<N, 12, 24>(a, s, q, warm, settings),
+        13 => solve_in::<N, 13, 26>(a, s, q, warm, settings),
+        14 => solve_in::<N, 14, 28>(a, s, q, warm, settings),
+        15 => solve_in::<N, 15, 30>(a, s, q, warm, settings),
+        16 => solve_in::<N, 16, 32>(a, s, q, warm, settings),
+        _ => Err(RiccatiError::InvalidArgument { what: "order must be in 1..=16" }),
     }
 }
 
@@ -461,20 +472,49 @@ fn check_len(len: usize, needed: usize, what: &'static str) -> Result<(), Riccat
     }
 }
 
-/// Copies a column-major n×n slice into capacity-16 column storage.
-fn slice_to_storage(n: usize, m: &[f64]) -> [[f64; MAX_DYN_ORDER]; MAX_DYN_ORDER] {
-    let mut out = [[0.0; MAX_DYN_ORDER]; MAX_DYN_ORDER];
-    for (j, col) in out.iter_mut().enumerate().take(n) {
-        for (i, v) in col.iter_mut().enumerate().take(n) {
-            *v = m[i + j * n];
+/// Copies a column-major NS×NS slice into column storage.
+fn slice_to_storage<const NS: usize>(m: &[f64]) -> [[f64; NS]; NS] {
+    let mut out = [[0.0; NS]; NS];
+    for (j, col) in out.iter_mut().enumerate() {
+        for (i, v) in col.iter_mut().enumerate() {
+            *v = m[i + j * NS];
         }
     }
     out
 }
 
+fn solve_dyn_in<const NS: usize, const MS: usize>(
+    a: &[f64],
+    s: &[f64],
+    q: &[f64],
+    p_prev: Option<&[f64]>,
+    p: &mut [f64],
+    settings: &RiccatiSettings,
+) -> Result<RiccatiReport, RiccatiError> {
+    let (ab, sb, qb) = (slice_to_storage::<NS>(a), slice_to_storage::<NS>(s), slice_to_storage::<NS>(q));
+    let wb = p_prev.map(slice_to_storage::<NS>);
+    let mut pb = [[0.0; NS]; NS];
+    let mut work = solver::Workspace::<NS, MS>::new();
+    let inputs = solver::Inputs {
+        n: NS,
+        a: MatRef::new(&ab),
+        s: MatRef::new(&sb),
+        q: MatRef::new(&qb),
+        warm: wb.as_ref().map(|w| MatRef::new(w)),
+    };
+    let report = solver::solve(&inputs, &mut MatMut::new(&mut pb), &mut work, settings)?;
+    for (j, col) in pb.iter().enumerate() {
+        for (i, v) in col.iter().enumerate() {
+            p[i + j * NS] = *v;
+        }
+    }
+    Ok(report)
+}
+
 /// Dynamic-order solve: `a`, `s`, `q` (and `p_prev`, `p`) are n×n column-major slices
-/// (length ≥ n²), 1 ≤ n ≤ [`MAX_DYN_ORDER`]. Writes P into `p[..n²]`. The same algorithm as
-/// [`solve`] / [`solve_warm`], in capacity-16 stack storage (about 20 KiB).
+/// (length ≥ n²), 1 ≤ n ≤ [`MAX_DYN_ORDER`]. Writes P into `p[..n²]`. The runtime n selects
+/// the same engine instantiation the fixed-size entry [`solve`] / [`solve_warm`] uses for
+/// N = n: one algorithm, compile-time sizes in both.
 pub fn solve_dyn(
     n: usize,
     a: &[f64],
@@ -495,24 +535,25 @@ pub fn solve_dyn(
     if let Some(p0) = p_prev {
         check_len(p0.len(), n2, "the warm start has fewer than n*n entries")?;
     }
-    let (ab, sb, qb) = (slice_to_storage(n, a), slice_to_storage(n, s), slice_to_storage(n, q));
-    let wb = p_prev.map(|w| slice_to_storage(n, w));
-    let mut pb = [[0.0; MAX_DYN_ORDER]; MAX_DYN_ORDER];
-    let mut work = solver::Workspace::<MAX_DYN_ORDER, { 2 * MAX_DYN_ORDER }>::new();
-    let inputs = solver::Inputs {
-        n,
-        a: MatRef::new(&ab),
-        s: MatRef::new(&sb),
-        q: MatRef::new(&qb),
-        warm: wb.as_ref().map(|w| MatRef::new(w)),
-    };
-    let report = solver::solve(&inputs, &mut MatMut::new(&mut pb), &mut work, settings)?;
-    for (j, col) in pb.iter().enumerate().take(n) {
-        for (i, v) in col.iter().enumerate().take(n) {
-            p[i + j * n] = *v;
-        }
+    match n {
+        1 => solve_dyn_in::<1, 2>(a, s, q, p_prev, p, settings),
+        2 => solve_dyn_in::<2, 4>(a, s, q, p_prev, p, settings),
+        3 => solve_dyn_in::<3, 6>(a, s, q, p_prev, p, settings),
+        4 => solve_dyn_in::<4, 8>(a, s, q, p_prev, p, settings),
+        5 => solve_dyn_in::<5, 10>(a, s, q, p_prev, p, settings),
+        6 => solve_dyn_in::<6, 12>(a, s, q, p_prev, p, settings),
+        7 => solve_dyn_in::<7, 14>(a, s, q, p_prev, p, settings),
+        8 => solve_dyn_in::<8, 16>(a, s, q, p_prev, p, settings),
+        9 => solve_dyn_in::<9, 18>(a, s, q, p_prev, p, settings),
+        10 => solve_dyn_in::<10, 20>(a, s, q, p_prev, p, settings),
+        11 => solve_dyn_in::<11, 22>(a, s, q, p_prev, p, settings),
+        12 => solve_dyn_in::<12, 24>(a, s, q, p_prev, p, settings),
+        13 => solve_dyn_in::<13, 26>(a, s, q, p_prev, p, settings),
+        14 => solve_dyn_in::<14, 28>(a, s, q, p_prev, p, settings),
+        15 => solve_dyn_in::<15, 30>(a, s, q, p_prev, p, settings),
+        16 => solve_dyn_in::<16, 32>(a, s, q, p_prev, p, settings),
+        _ => Err(RiccatiError::InvalidArgument { what: "order must be in 1..=16" }),
     }
-    Ok(report)
 }
 
 /// S = (2/r) B Bᵀ − (1/ρ²) L Lᵀ for column-major B (n×m) and L (n×k), into `s` (n×n).

@@ -49,7 +49,7 @@ impl<'a, const LD: usize> Equation<'a, LD> {
 /// evaluating R is a small multiple of ε whatever the structure of A, S and Q.
 /// `x` and `y` are n×n scratch.
 pub(crate) fn scale<const LD: usize>(eq: &Equation<'_, LD>, p: MatRef<'_, LD>, x: &mut MatMut<'_, LD>, y: &mut MatMut<'_, LD>) -> f64 {
-    let n = eq.n;
+    let n = LD;
     // y = |S||P|.
     for j in 0..n {
         for i in 0..n {
@@ -98,7 +98,7 @@ pub(crate) struct ResidualWork<'a, const LD: usize> {
 /// Uses R = Mᵀ P + P M + Q with M = A − ½ S P (as AᵀP + PA − PSP = (A − ½SP)ᵀP + P(A − ½SP) for
 /// symmetric S and P): two n×n products.
 pub(crate) fn residual_norm<const LD: usize>(eq: &Equation<'_, LD>, p: MatRef<'_, LD>, w: &mut ResidualWork<'_, LD>) -> f64 {
-    let n = eq.n;
+    let n = LD;
     dense::matmul(n, n, n, eq.s, p, &mut w.sp);
     for j in 0..n {
         for i in 0..n {
@@ -175,7 +175,7 @@ pub(crate) fn iterate<const LD: usize>(
     w: &mut NewtonWork<'_, LD>,
     counters: &mut Counters,
 ) -> Result<f64, ()> {
-    let n = eq.n;
+    let n = LD;
     let mut steps = 0;
     loop {
         let r = residual_norm(eq, p.rb(), &mut w.res);

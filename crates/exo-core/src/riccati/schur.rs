@@ -92,8 +92,11 @@ pub(crate) fn larfg(alpha: &mut f64, x: &mut [f64]) -> f64 {
         return 0.0;
     }
     let beta = -libm::copysign(norm, a);
-    let tau = (beta - a) / beta;
-    let scal = 1.0 / (a - beta);
+    // One division: with w = 1/(β(α − β)), τ = (β − α)/β = −(α − β)² w and 1/(α − β) = β w.
+    let amb = a - beta;
+    let w = 1.0 / (beta * amb);
+    let tau = -(amb * amb) * w;
+    let scal = beta * w;
     for v in x.iter_mut() {
         *v *= scal;
     }

@@ -7,8 +7,8 @@ use super::newton::{self, Counters, Equation, NewtonWork, ResidualWork};
 use super::schur;
 use super::{RiccatiError, RiccatiReport, RiccatiSettings, SolvePath, Stage, Unstable};
 
-/// Stack storage of one solve for orders up to NS: eight NS×NS blocks and four vectors.
-/// The MS×MS Hamiltonian and its Schur vectors (MS ≥ 2·NS) live on the cold path's own stack
+/// Stack storage of one solve of order NS: eight NS×NS blocks and four vectors.
+/// The MS×MS Hamiltonian and its Schur vectors (MS = 2·NS) live on the cold path's own stack
 /// frame, so the warm path never touches (or zeroes) them.
 pub(crate) struct Workspace<const NS: usize, const MS: usize> {
     small: [[[f64; NS]; NS]; 8],
@@ -53,10 +53,11 @@ pub(crate) fn solve<const NS: usize, const MS: usize>(
     settings: &RiccatiSettings,
 ) -> Result<RiccatiReport, RiccatiError> {
     settings.validate()?;
-    let n = inputs.n;
-    if n == 0 || n > NS || 2 * n > MS {
-        return Err(RiccatiError::InvalidArgument { what: "order exceeds the workspace capacity" });
+    // The engine is instantiated per exact order: n = NS is a compile-time constant below.
+    if inputs.n != NS || MS != 2 * NS || NS == 0 {
+        return Err(RiccatiError::InvalidArgument { what: "order does not match the workspace" });
     }
+    let n = NS;
     if !(dense::all_finite(n, n, inputs.a) && dense::all_finite(n, n, inputs.s) && dense::all_finite(n, n, inputs.q)) {
         return Err(RiccatiError::NonFiniteInput);
     }
@@ -113,7 +114,7 @@ fn warm<const NS: usize, const MS: usize>(
     settings: &RiccatiSettings,
     counters: &mut Counters,
 ) -> Option<RiccatiReport> {
-    let n = eq.n;
+    let n = NS;
     let [sp, ac, r, delta, t, u, w, mut spare] = blocks(&mut work.small);
     let [d, e, _, _] = &mut work.v;
     let mut nw = NewtonWork { res: ResidualWork { sp, ac, r }, delta, lyap: LyapunovWork { t, u, w } };
@@ -148,7 +149,7 @@ fn cold<const NS: usize, const MS: usize>(
     mut counters: Counters,
     after_warm: bool,
 ) -> Result<RiccatiReport, RiccatiError> {
-    let n = eq.n;
+    let n = NS;
     let nn = 2 * n;
     let Workspace { small, v } = work;
     let [e, d1, d2, d3] = v;

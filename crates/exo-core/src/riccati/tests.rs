@@ -437,11 +437,14 @@ fn argument_and_data_errors_are_typed() {
         other => unreachable!("{other:?}"),
     }
     // An uncontrollable oscillator: H has the double (defective) pair ±i, which rounding splits
-    // by √ε — found at one of the later checks, still as NoStabilizingSolution.
+    // by √ε — found at one of the later checks (closed loop not Hurwitz, or U11 singular).
     let a0 = SMatrix::<f64, 2, 2>::new(0.0, 1.0, -1.0, 0.0);
     let s0 = SMatrix::<f64, 2, 2>::zeros();
     let q0 = SMatrix::<f64, 2, 2>::identity();
-    assert!(matches!(solve(&a0, &s0, &q0, &RiccatiSettings::care()), Err(RiccatiError::NoStabilizingSolution { .. })));
+    assert!(matches!(
+        solve(&a0, &s0, &q0, &RiccatiSettings::care()),
+        Err(RiccatiError::NoStabilizingSolution { .. } | RiccatiError::IllConditioned { .. })
+    ));
     assert!(solve_dyn(17, &[], &[], &[], None, &mut [], &s).is_err());
 }
 
