@@ -31,13 +31,6 @@ fn problem() -> (Mat4, Mat4, Mat4, Mat4) {
 }
 
 fn bench(c: &mut Criterion) {
-    if std::env::var("FTZ").is_ok() {
-        #[allow(deprecated)]
-        unsafe {
-            use std::arch::x86_64::{_mm_getcsr, _mm_setcsr};
-            _mm_setcsr(_mm_getcsr() | 0x8040);
-        }
-    }
     let (a, s, q, p_prev) = problem();
     let settings = RiccatiSettings::default();
     let mut group = c.benchmark_group("riccati_n4");
@@ -50,6 +43,13 @@ fn bench(c: &mut Criterion) {
     });
     group.bench_function("warm_newton", |b| {
         b.iter(|| riccati::solve_warm(black_box(&a), black_box(&s), black_box(&q), black_box(&p_prev), black_box(&settings)))
+    });
+    let certificates = RiccatiSettings { spectra: false, ..settings };
+    group.bench_function("cold_schur_certificates", |b| {
+        b.iter(|| riccati::solve(black_box(&a), black_box(&s), black_box(&q), black_box(&certificates)))
+    });
+    group.bench_function("warm_newton_certificates", |b| {
+        b.iter(|| riccati::solve_warm(black_box(&a), black_box(&s), black_box(&q), black_box(&p_prev), black_box(&certificates)))
     });
     let mut p = [0.0; 16];
     group.bench_function("cold_schur_dyn_entry", |b| {

@@ -39,12 +39,6 @@ impl<'a, const LD: usize> MatMut<'a, LD> {
     pub(crate) fn col_mut(&mut self, j: usize, r0: usize, r1: usize) -> &mut [f64] {
         &mut self.cols[j][r0..r1]
     }
-
-    /// Column `j`.
-    #[inline(always)]
-    pub(crate) fn col(&mut self, j: usize) -> &mut [f64; LD] {
-        &mut self.cols[j]
-    }
 }
 
 impl<const LD: usize> Index<(usize, usize)> for MatRef<'_, LD> {

@@ -153,21 +153,20 @@ fn packed(p: usize, q: usize) -> usize {
 fn kronecker<const LD: usize>(n: usize, f: MatRef<'_, LD>, c: MatRef<'_, LD>, x: &mut MatMut<'_, LD>) -> Result<(), LyapunovError> {
     let n = if n == LD { LD.min(KRONECKER_MAX_ORDER) } else { n.min(KRONECKER_MAX_ORDER) };
     let dim = n * (n + 1) / 2;
-    let mut k = [[0.0f64; KDIM]; KDIM];
-    let mut b = [0.0f64; KDIM];
+    // Augmented rows [K | c].
+    let mut k = [[0.0f64; KDIM + 1]; KDIM];
     let mut big = 0.0f64;
     for j in 0..n {
         for i in 0..=j {
-            let row = packed(i, j);
+            let row = &mut k[packed(i, j)];
             for l in 0..n {
-                k[row][packed(l, j)] += f[(l, i)];
-                k[row][packed(i, l)] += f[(l, j)];
+                row[packed(l, j)] += f[(l, i)];
+                row[packed(i, l)] += f[(l, j)];
             }
-            b[row] = c[(i, j)];
+            row[KDIM] = c[(i, j)];
         }
     }
-    // Scale of the system: every coefficient is a sum of at most 2 entries of F (4 on the
-    // diagonal), so ‖K‖_max ≤ 4 max|F|.
+    // Scale of the system: every coefficient is a sum of at most 4 entries of F.
     for j in 0..n {
         for i in 0..n {
             let v = f[(i, j)].abs();
@@ -181,31 +180,33 @@ fn kronecker<const LD: usize>(n: usize, f: MatRef<'_, LD>, c: MatRef<'_, LD>, x:
         let mut piv = col;
         let mut best = k[col][col].abs();
         for (r, row) in k.iter().enumerate().take(dim).skip(col + 1) {
-            if row[col].abs() > best {
-                best = row[col].abs();
+            let v = row[col].abs();
+            if v > best {
+                best = v;
                 piv = r;
             }
         }
         if !(best > tiny) {
             return Err(LyapunovError::Singular);
         }
-        k.swap(col, piv);
-        b.swap(col, piv);
-        let pivot_row = k[col];
+        if piv != col {
+            k.swap(col, piv);
+        }
+        let (top, rest) = k.split_at_mut(col + 1);
+        let Some(pivot_row) = top.last() else { return Err(LyapunovError::Singular) };
         let inv = 1.0 / pivot_row[col];
-        for r in col + 1..dim {
-            let l = k[r][col] * inv;
+        for row in rest.iter_mut().take(dim - col - 1) {
+            let l = row[col] * inv;
             if l != 0.0 {
-                for cc in col + 1..dim {
-                    k[r][cc] -= l * pivot_row[cc];
+                for (x, y) in row.iter_mut().zip(pivot_row.iter()).skip(col + 1) {
+                    *x -= l * y;
                 }
-                b[r] -= l * b[col];
             }
         }
     }
     let mut sol = [0.0f64; KDIM];
     for r in (0..dim).rev() {
-        let mut v = b[r];
+        let mut v = k[r][KDIM];
         for cc in r + 1..dim {
             v -= k[r][cc] * sol[cc];
         }

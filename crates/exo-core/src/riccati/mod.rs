@@ -206,11 +206,11 @@ impl SolvePath {
 pub struct RiccatiReport {
     /// ‖AᵀP + PA + Q − PSP‖_F / max(‖ |Q| + |Aᵀ||P| + |P||A| + |P||S||P| ‖_F, MIN_POSITIVE).
     pub residual: f64,
-    /// Smallest eigenvalue of P.
+    /// Smallest eigenvalue of P (NaN with `spectra: false`).
     pub min_eig_p: f64,
-    /// Largest eigenvalue of P.
+    /// Largest eigenvalue of P (NaN with `spectra: false`).
     pub max_eig_p: f64,
-    /// max Re λ(A − SP) for the returned P.
+    /// max Re λ(A − SP) for the returned P (NaN with `spectra: false`).
     pub max_real_closed_loop: f64,
     /// Francis QR sweeps, all stages (Hamiltonian, Lyapunov solves, Hurwitz checks).
     pub qr_sweeps: u32,
@@ -257,6 +257,16 @@ pub struct RiccatiSettings {
     /// P counts as positive definite when λ_min(P) > `pd_rtol`·|λ_max(P)| (and > 0).
     /// Default 1e-13. Range [0, 1).
     pub pd_rtol: f64,
+    /// Compute the spectra for the report: λ_min(P), λ_max(P) (symmetric QR) and
+    /// max Re λ(A − SP) (the QR iteration on the closed loop). Default `true`.
+    ///
+    /// With `false` the acceptance tests use certificates instead and those three fields are
+    /// NaN: P ≻ 0 by a Cholesky factorization whose pivots all exceed 8nε·max P_ii, and
+    /// A − SP Hurwitz by the Routh–Hurwitz criterion on its characteristic polynomial
+    /// (Faddeev–LeVerrier; n ≤ 4), each test passing only with a relative margin of 1e-10; an
+    /// inconclusive test (inside the margin, or n > 4) falls back to the eigenvalues. This is
+    /// the controller's setting at 1 kHz, where the spectra are diagnostics it does not read.
+    pub spectra: bool,
 }
 
 impl Default for RiccatiSettings {
@@ -271,6 +281,7 @@ impl Default for RiccatiSettings {
             max_residual: 1e-8,
             require_positive_definite: true,
             pd_rtol: 1e-13,
+            spectra: true,
         }
     }
 }

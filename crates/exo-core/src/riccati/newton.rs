@@ -14,7 +14,6 @@ use super::lyapunov::{self, LyapunovWork};
 /// bound of the residual's scale.
 #[derive(Clone, Copy)]
 pub(crate) struct Equation<'a, const LD: usize> {
-    pub n: usize,
     pub a: MatRef<'a, LD>,
     pub s: MatRef<'a, LD>,
     pub q: MatRef<'a, LD>,
@@ -26,7 +25,6 @@ pub(crate) struct Equation<'a, const LD: usize> {
 impl<'a, const LD: usize> Equation<'a, LD> {
     pub(crate) fn new(n: usize, a: MatRef<'a, LD>, s: MatRef<'a, LD>, q: MatRef<'a, LD>) -> Self {
         Self {
-            n,
             a,
             s,
             q,

@@ -101,6 +101,170 @@ fn eigen_range<const NS: usize>(n: usize, p: MatRef<'_, NS>, t: &mut MatMut<'_, 
     Ok((lo, hi))
 }
 
+/// Outcome of a certificate: decided either way, or too close to call.
+#[derive(Clone, Copy, PartialEq)]
+enum Verdict {
+    Yes,
+    No,
+    Inconclusive,
+}
+
+const MARGIN: f64 = 1e-10;
+
+/// P ≻ 0 by Cholesky: every pivot must exceed 8nε·max P_ii (a negative pivot below minus that
+/// is a definite "no"; anything between is inconclusive).
+fn cholesky_certificate<const NS: usize>(n: usize, p: MatRef<'_, NS>, l: &mut MatMut<'_, NS>) -> Verdict {
+    let mut maxdiag = 0.0f64;
+    for i in 0..n {
+        if p[(i, i)] > maxdiag {
+            maxdiag = p[(i, i)];
+        }
+    }
+    if !(maxdiag > 0.0) {
+        return Verdict::No;
+    }
+    let floor = 8.0 * n as f64 * f64::EPSILON * maxdiag;
+    for j in 0..n {
+        let mut d = p[(j, j)];
+        for k in 0..j {
+            d -= l[(j, k)] * l[(j, k)];
+        }
+        if !(d > floor) {
+            return if d < -floor { Verdict::No } else { Verdict::Inconclusive };
+        }
+        let r = libm::sqrt(d);
+        l[(j, j)] = r;
+        let inv = 1.0 / r;
+        for i in j + 1..n {
+            let mut v = p[(i, j)];
+            for k in 0..j {
+                v -= l[(i, k)] * l[(j, k)];
+            }
+            l[(i, j)] = v * inv;
+        }
+    }
+    Verdict::Yes
+}
+
+/// F Hurwitz by the Routh–Hurwitz criterion on det(sI − F) = sⁿ + a1 sⁿ⁻¹ + … + an (n ≤ 4),
+/// the coefficients by Faddeev–LeVerrier. Each Hurwitz determinant must be positive with a
+/// margin of 1e-10 relative to the magnitude of its terms; n > 4 is inconclusive.
+fn routh_hurwitz_certificate<const NS: usize>(n: usize, f: MatRef<'_, NS>, m: &mut MatMut<'_, NS>, t: &mut MatMut<'_, NS>) -> Verdict {
+    if n > 4 {
+        return Verdict::Inconclusive;
+    }
+    // M₁ = I, a₁ = −tr F; M_k = F M_{k−1} + a_{k−1} I, a_k = −tr(F M_k)/k.
+    let mut a = [0.0f64; 5];
+    let mut norm_f = 0.0f64;
+    for j in 0..n {
+        for i in 0..n {
+            m[(i, j)] = if i == j { 1.0 } else { 0.0 };
+            norm_f += f[(i, j)] * f[(i, j)];
+        }
+    }
+    let norm_f = libm::sqrt(norm_f);
+    for k in 1..=n {
+        // t = F M.
+        dense::matmul(n, n, n, f, m.rb(), t);
+        let mut tr = 0.0;
+        for i in 0..n {
+            tr += t[(i, i)];
+        }
+        a[k] = -tr / k as f64;
+        for j in 0..n {
+            for i in 0..n {
+                m[(i, j)] = t[(i, j)] + if i == j { a[k] } else { 0.0 };
+            }
+        }
+    }
+    // Scale of a_k: ‖F‖^k times the binomial bound.
+    let mut scale = [1.0f64; 5];
+    for k in 1..=n {
+        scale[k] = scale[k - 1] * norm_f * ((n - k + 1) as f64) / (k as f64);
+    }
+    let check = |v: f64, terms: f64| -> Verdict {
+        if v > MARGIN * terms {
+            Verdict::Yes
+        } else if v < -MARGIN * terms {
+            Verdict::No
+        } else {
+            Verdict::Inconclusive
+        }
+    };
+    let mut tests = [(0.0f64, 0.0f64); 6];
+    let mut count = 0;
+    for k in 1..=n {
+        tests[count] = (a[k], scale[k]);
+        count += 1;
+    }
+    if n >= 3 {
+        let d2 = a[1] * a[2] - a[3];
+        let d2_terms = (a[1] * a[2]).abs() + a[3].abs();
+        tests[count] = (d2, d2_terms);
+        count += 1;
+        if n == 4 {
+            let d3 = a[3] * d2 - a[1] * a[1] * a[4];
+            tests[count] = (d3, (a[3] * d2).abs() + (a[1] * a[1] * a[4]).abs() + a[3].abs() * d2_terms);
+            count += 1;
+        }
+    }
+    let mut verdict = Verdict::Yes;
+    for &(v, terms) in tests.iter().take(count) {
+        match check(v, terms) {
+            Verdict::No => return Verdict::No,
+            Verdict::Inconclusive => verdict = Verdict::Inconclusive,
+            Verdict::Yes => {}
+        }
+    }
+    verdict
+}
+
+/// The acceptance tests of a candidate P with closed loop `ac`: (Hurwitz, positive definite,
+/// max Re λ(ac), λ_min(P), λ_max(P)), the spectra NaN when certificates decided.
+#[allow(clippy::too_many_arguments)]
+fn accept<const NS: usize>(
+    n: usize,
+    p: MatRef<'_, NS>,
+    ac: MatRef<'_, NS>,
+    t1: &mut MatMut<'_, NS>,
+    t2: &mut MatMut<'_, NS>,
+    d: &mut [f64],
+    e: &mut [f64],
+    settings: &RiccatiSettings,
+    counters: &mut Counters,
+) -> Result<Acceptance, RiccatiError> {
+    let mut out = Acceptance { hurwitz: false, pd: false, max_real: f64::NAN, lo: f64::NAN, hi: f64::NAN };
+    let hurwitz = if settings.spectra { Verdict::Inconclusive } else { routh_hurwitz_certificate(n, ac, t1, t2) };
+    out.hurwitz = match hurwitz {
+        Verdict::Yes => true,
+        Verdict::No => false,
+        Verdict::Inconclusive => {
+            out.max_real = max_real_eigenvalue(n, ac, t1, counters)?;
+            out.max_real < 0.0
+        }
+    };
+    let pd = if settings.spectra { Verdict::Inconclusive } else { cholesky_certificate(n, p, t1) };
+    out.pd = match pd {
+        Verdict::Yes => true,
+        Verdict::No => false,
+        Verdict::Inconclusive => {
+            let (lo, hi) = eigen_range(n, p, t1, d, e)?;
+            out.lo = lo;
+            out.hi = hi;
+            positive_definite(settings, lo, hi)
+        }
+    };
+    Ok(out)
+}
+
+struct Acceptance {
+    hurwitz: bool,
+    pd: bool,
+    max_real: f64,
+    lo: f64,
+    hi: f64,
+}
+
 /// Whether (λ_min, λ_max) passes the positive-definiteness test of the settings.
 fn positive_definite(settings: &RiccatiSettings, lo: f64, hi: f64) -> bool {
     lo > settings.pd_rtol * hi.abs() && lo > 0.0
@@ -119,19 +283,16 @@ fn warm<const NS: usize, const MS: usize>(
     let [d, e, _, _] = &mut work.v;
     let mut nw = NewtonWork { res: ResidualWork { sp, ac, r }, delta, lyap: LyapunovWork { t, u, w } };
     let residual = newton::iterate(eq, p, settings.max_newton_steps, settings.warm_tol, &mut nw, counters).ok()?;
-    let max_real = max_real_eigenvalue(n, nw.res.ac.rb(), &mut spare, counters).ok()?;
-    if !(max_real < 0.0) {
-        return None;
-    }
-    let (lo, hi) = eigen_range(n, p.rb(), &mut spare, d, e).ok()?;
-    if settings.require_positive_definite && !positive_definite(settings, lo, hi) {
+    let NewtonWork { res, delta, .. } = &mut nw;
+    let ok = accept(n, p.rb(), res.ac.rb(), &mut spare, delta, d, e, settings, counters).ok()?;
+    if !ok.hurwitz || (settings.require_positive_definite && !ok.pd) {
         return None;
     }
     Some(RiccatiReport {
         residual,
-        min_eig_p: lo,
-        max_eig_p: hi,
-        max_real_closed_loop: max_real,
+        min_eig_p: ok.lo,
+        max_eig_p: ok.hi,
+        max_real_closed_loop: ok.max_real,
         qr_sweeps: counters.sweeps,
         newton_steps: counters.newton_steps,
         path: SolvePath::Warm,
@@ -265,12 +426,13 @@ fn cold<const NS: usize, const MS: usize>(
             residual = newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t);
         }
     }
-    let max_real = max_real_eigenvalue(n, nw.res.ac.rb(), &mut spare, &mut counters)?;
-    let (lo, hi) = eigen_range(n, p.rb(), &mut spare, d1, d3)?;
     if !(residual <= settings.max_residual) {
         return Err(RiccatiError::IllConditioned { rcond, residual });
     }
-    if !(max_real < 0.0) {
+    let NewtonWork { res, delta, .. } = &mut nw;
+    let ok = accept(n, p.rb(), res.ac.rb(), &mut spare, delta, d1, d3, settings, &mut counters)?;
+    let (max_real, lo, hi) = (ok.max_real, ok.lo, ok.hi);
+    if !ok.hurwitz {
         return Err(RiccatiError::NoStabilizingSolution {
             cause: Unstable::ClosedLoopNotHurwitz,
             stable,
@@ -279,7 +441,7 @@ fn cold<const NS: usize, const MS: usize>(
             tolerance,
         });
     }
-    if settings.require_positive_definite && !positive_definite(settings, lo, hi) {
+    if settings.require_positive_definite && !ok.pd {
         return Err(RiccatiError::NotPositiveDefinite { min_eig: lo, max_eig: hi });
     }
     let path = match (after_warm, refined) {
