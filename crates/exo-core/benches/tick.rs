@@ -52,7 +52,10 @@ fn benches(c: &mut Criterion) {
     let mut warm = HinfController::new(m, controller_settings()).expect("controller");
     warm.update(&x, &reference);
     c.bench_function("controller/update_warm", |b| b.iter(|| warm.update(black_box(&x), &reference)));
-    let cold_settings = HinfSettings { riccati: exo_core::riccati::RiccatiSettings { max_newton_steps: 0, ..Default::default() }, ..controller_settings() };
+    let cold_settings = HinfSettings {
+        riccati: exo_core::riccati::RiccatiSettings { max_newton_steps: 0, ..Default::default() },
+        ..controller_settings()
+    };
     let mut cold = HinfController::new(m, cold_settings).expect("controller");
     c.bench_function("controller/update_cold", |b| b.iter(|| cold.update(black_box(&x), &reference)));
 
@@ -100,7 +103,8 @@ fn worst_case(m: Exoskeleton, gait: Multisine<'static>) {
         let start = Instant::now();
         tick.update(t, DT, &JointMeasurement { hip_position: x[0], knee_position: x[2] }, &mut command);
         times.push(start.elapsed().as_nanos() as f64 / 1e3);
-        x = plant::step(&m, &x, &Vec2::new(command.hip_effort, command.knee_effort), &Vec2::zeros(), DT, 4).expect("plant");
+        x = plant::step(&m, &x, &Vec2::new(command.hip_effort, command.knee_effort), &Vec2::zeros(), DT, 4)
+            .expect("plant");
     }
     times.sort_by(f64::total_cmp);
     let at = |p: f64| times[((p * times.len() as f64) as usize).min(times.len() - 1)];

@@ -40,7 +40,9 @@ impl JointController for PdGravity {
 
     fn update(&mut self, x_hat: &Vec4, reference: &RefPoint) -> Command {
         let (q, dq) = split(x_hat);
-        let u = self.model.gravity(&q) - self.kp.component_mul(&(q - reference.q)) - self.kd.component_mul(&(dq - reference.dq));
+        let u = self.model.gravity(&q)
+            - self.kp.component_mul(&(q - reference.q))
+            - self.kd.component_mul(&(dq - reference.dq));
         self.limit.command(u)
     }
 }

@@ -187,8 +187,17 @@ impl HinfController {
         warm: Option<&Mat4>,
     ) -> Result<GainPoint, ConfigError> {
         let lin = model.jacobians(x, u).map_err(ConfigError::Model)?;
-        let sol = riccati::solve_hinf(&lin.a, &lin.b, &settings.q, settings.r, settings.rho, &settings.l, warm, &settings.riccati)
-            .map_err(ConfigError::Riccati)?;
+        let sol = riccati::solve_hinf(
+            &lin.a,
+            &lin.b,
+            &settings.q,
+            settings.r,
+            settings.rho,
+            &settings.l,
+            warm,
+            &settings.riccati,
+        )
+        .map_err(ConfigError::Riccati)?;
         Ok(GainPoint { p: sol.p, k: lin.b.transpose() * sol.p / settings.r, report: sol.report })
     }
 
@@ -267,14 +276,14 @@ impl JointController for HinfController {
             self.u_prev = Vec2::zeros();
             return Command { torque: self.u_prev, status: ControlStatus::NonFiniteInput, ..Command::default() };
         }
-        let (status, path) =
-            match Self::solve_at(&self.model, &self.settings, x_hat, &self.u_prev, Some(&self.last.p)) {
-                Ok(point) => {
-                    self.last = point;
-                    (ControlStatus::Ok, path_code(Some(point.report.path)))
-                }
-                Err(_) => (ControlStatus::HeldLastGain, path_code(None)),
-            };
+        let (status, path) = match Self::solve_at(&self.model, &self.settings, x_hat, &self.u_prev, Some(&self.last.p))
+        {
+            Ok(point) => {
+                self.last = point;
+                (ControlStatus::Ok, path_code(Some(point.report.path)))
+            }
+            Err(_) => (ControlStatus::HeldLastGain, path_code(None)),
+        };
         let e = x_hat - x_d;
         let torque = self.saturate(self.feedforward(reference) - self.last.k * e);
         // Finite by construction (finite inputs, finite gain); guarded all the same.
@@ -313,7 +322,9 @@ mod tests {
             ..HinfSettings::default()
         };
         match HinfController::new(model(), settings) {
-            Err(ConfigError::SampledUnstable { spectral_radius }) => assert!(spectral_radius > 5.0 && spectral_radius < 5.3),
+            Err(ConfigError::SampledUnstable { spectral_radius }) => {
+                assert!(spectral_radius > 5.0 && spectral_radius < 5.3)
+            }
             other => unreachable!("expected a refusal, got {other:?}"),
         }
         let allowed = HinfSettings { sampled_check: SampledCheck::Allow, ..settings };
@@ -330,7 +341,10 @@ mod tests {
     #[test]
     fn settings_are_validated() {
         let bad = HinfSettings { r: 0.0, ..HinfSettings::default() };
-        assert_eq!(HinfController::new(model(), bad).err(), Some(ConfigError::Setting { name: "r", allowed: "finite and > 0" }));
+        assert_eq!(
+            HinfController::new(model(), bad).err(),
+            Some(ConfigError::Setting { name: "r", allowed: "finite and > 0" })
+        );
         let mut q = Mat4::identity();
         q[(0, 1)] = 1.0;
         let bad = HinfSettings { q, ..HinfSettings::default() };

@@ -59,7 +59,10 @@ pub enum LifecycleError {
     Parameter(ParamError),
     Controller(ConfigError),
     /// The call does not fit the present lifecycle state.
-    WrongState { expected: LifecycleState, found: LifecycleState },
+    WrongState {
+        expected: LifecycleState,
+        found: LifecycleState,
+    },
 }
 
 impl core::fmt::Display for LifecycleError {
@@ -67,7 +70,9 @@ impl core::fmt::Display for LifecycleError {
         match self {
             Self::Parameter(e) => write!(f, "{e}"),
             Self::Controller(e) => write!(f, "{e}"),
-            Self::WrongState { expected, found } => write!(f, "lifecycle: expected state {expected:?}, found {found:?}"),
+            Self::WrongState { expected, found } => {
+                write!(f, "lifecycle: expected state {expected:?}, found {found:?}")
+            }
         }
     }
 }
@@ -94,7 +99,10 @@ pub enum UpdateStatus {
     /// configured period (the filter's model is discretized for it).
     PeriodMismatch,
     /// The controller or the estimator degraded (held gain, rejected measurement, …).
-    Degraded { controller: ControlStatus, estimator: EstimatorStatus },
+    Degraded {
+        controller: ControlStatus,
+        estimator: EstimatorStatus,
+    },
 }
 
 /// The H∞ controller and filter behind the lifecycle interface, tracking `T`.
@@ -180,7 +188,13 @@ impl<T: Trajectory> ExoController<T> {
 
     /// The real-time update at time `t` [s] over the period `dt` [s]: filter the measured
     /// angles, sample the reference, compute and write the efforts.
-    pub fn update(&mut self, t: f64, dt: f64, measurement: &JointMeasurement, command: &mut EffortCommand) -> UpdateStatus {
+    pub fn update(
+        &mut self,
+        t: f64,
+        dt: f64,
+        measurement: &JointMeasurement,
+        command: &mut EffortCommand,
+    ) -> UpdateStatus {
         let Some((controller, filter)) = self.parts.as_mut().filter(|_| self.state == LifecycleState::Active) else {
             *command = EffortCommand::default();
             return UpdateStatus::Inactive;
@@ -212,7 +226,10 @@ mod tests {
         LifecycleSettings {
             update_rate_hz: 1000.0,
             controller: HinfSettings::default(),
-            filter: FilterSettings::new(Mat4::from_diagonal(&Vec4::new(1e-10, 1e-5, 1e-10, 1e-5)), Mat2::identity() * 1e-6),
+            filter: FilterSettings::new(
+                Mat4::from_diagonal(&Vec4::new(1e-10, 1e-5, 1e-10, 1e-5)),
+                Mat2::identity() * 1e-6,
+            ),
             filter_substeps: 2,
             filter_p0: Mat4::identity() * 1e-4,
         }

@@ -48,14 +48,10 @@ static GLOBAL: Counting = Counting;
 const DT: f64 = 1e-3;
 
 /// Gait-like hip and knee motion at 0.9 Hz (the first harmonics of a free-speed stride).
-static HIP: [Sine; 2] = [
-    Sine { amplitude: 0.35, frequency_hz: 0.9, phase: 0.0 },
-    Sine { amplitude: 0.05, frequency_hz: 1.8, phase: 0.5 },
-];
-static KNEE: [Sine; 2] = [
-    Sine { amplitude: 0.45, frequency_hz: 0.9, phase: -1.2 },
-    Sine { amplitude: 0.15, frequency_hz: 1.8, phase: 0.3 },
-];
+static HIP: [Sine; 2] =
+    [Sine { amplitude: 0.35, frequency_hz: 0.9, phase: 0.0 }, Sine { amplitude: 0.05, frequency_hz: 1.8, phase: 0.5 }];
+static KNEE: [Sine; 2] =
+    [Sine { amplitude: 0.45, frequency_hz: 0.9, phase: -1.2 }, Sine { amplitude: 0.15, frequency_hz: 1.8, phase: 0.3 }];
 static STEPS: [MinJerkSegment; 3] = [
     MinJerkSegment { t_start: 0.5, duration: 0.8, q_target: Vec2::new(0.6, 1.0) },
     MinJerkSegment { t_start: 2.0, duration: 0.8, q_target: Vec2::new(-0.2, 0.1) },
@@ -66,7 +62,10 @@ fn settings() -> LifecycleSettings {
     LifecycleSettings {
         update_rate_hz: 1.0 / DT,
         controller: HinfSettings { torque_limit: Vec2::new(150.0, 100.0), ..HinfSettings::default() },
-        filter: FilterSettings { theta: 1e-3, ..FilterSettings::new(Mat4::from_diagonal(&Vec4::new(1e-10, 1e-5, 1e-10, 1e-5)), Mat2::identity() * 1e-6) },
+        filter: FilterSettings {
+            theta: 1e-3,
+            ..FilterSettings::new(Mat4::from_diagonal(&Vec4::new(1e-10, 1e-5, 1e-10, 1e-5)), Mat2::identity() * 1e-6)
+        },
         filter_substeps: 2,
         filter_p0: Mat4::identity() * 1e-4,
     }

@@ -65,7 +65,11 @@ fn torque_limit(obj: Option<&Bound<'_, PyAny>>) -> PyResult<TorqueLimit> {
     }
 }
 
-fn reference_point(q_d: &Bound<'_, PyAny>, dq_d: Option<&Bound<'_, PyAny>>, ddq_d: Option<&Bound<'_, PyAny>>) -> PyResult<RefPoint> {
+fn reference_point(
+    q_d: &Bound<'_, PyAny>,
+    dq_d: Option<&Bound<'_, PyAny>>,
+    ddq_d: Option<&Bound<'_, PyAny>>,
+) -> PyResult<RefPoint> {
     let zero_or = |v: Option<&Bound<'_, PyAny>>, name| v.map_or(Ok(Vec2::zeros()), |v| fixed(v, name));
     Ok(RefPoint { q: fixed(q_d, "q_d")?, dq: zero_or(dq_d, "dq_d")?, ddq: zero_or(ddq_d, "ddq_d")? })
 }
@@ -119,7 +123,9 @@ impl PyHinfController {
             "refuse" => (SampledCheck::Refuse, false),
             "warn" => (SampledCheck::Allow, true),
             "off" => (SampledCheck::Allow, false),
-            other => return Err(parameter(format!("sampled_check must be \"refuse\", \"warn\" or \"off\", got {other:?}"))),
+            other => {
+                return Err(parameter(format!("sampled_check must be \"refuse\", \"warn\" or \"off\", got {other:?}")))
+            }
         };
         let settings = HinfSettings {
             q: fixed(Q, "Q")?,
@@ -204,7 +210,12 @@ impl PyHinfController {
 
     /// (P, K) at the operating point (x, u), solved cold; raises `RiccatiError` if none.
     #[allow(clippy::type_complexity)]
-    fn gain_at<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>, u: &Bound<'py, PyAny>) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+    fn gain_at<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+        u: &Bound<'py, PyAny>,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
         let point = self.inner.gain_at(&fixed(x, "x")?, &fixed(u, "u")?).map_err(config_error)?;
         Ok((matrix_out(py, &point.p)?, matrix_out(py, &point.k)?))
     }
@@ -347,8 +358,19 @@ impl PyPdGravity {
     /// `kp` [N·m/rad] and `kd` [N·m·s/rad] per joint (≥ 0).
     #[new]
     #[pyo3(signature = (model, kp, kd, dt = 1e-3, torque_limit = None))]
-    fn new(model: PyRef<'_, PyExoskeleton>, kp: &Bound<'_, PyAny>, kd: &Bound<'_, PyAny>, dt: f64, torque_limit: Option<&Bound<'_, PyAny>>) -> PyResult<PyClassInitializer<Self>> {
-        let c = PdGravity { model: model.0, kp: non_negative(kp, "kp")?, kd: non_negative(kd, "kd")?, limit: self::torque_limit(torque_limit)? };
+    fn new(
+        model: PyRef<'_, PyExoskeleton>,
+        kp: &Bound<'_, PyAny>,
+        kd: &Bound<'_, PyAny>,
+        dt: f64,
+        torque_limit: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyClassInitializer<Self>> {
+        let c = PdGravity {
+            model: model.0,
+            kp: non_negative(kp, "kp")?,
+            kd: non_negative(kd, "kd")?,
+            limit: self::torque_limit(torque_limit)?,
+        };
         Ok(PyClassInitializer::from(baseline(Baseline::PdGravity(c), dt)?).add_subclass(Self))
     }
 }
@@ -362,8 +384,19 @@ impl PyComputedTorque {
     /// `kp` [1/s²] and `kd` [1/s] per joint (≥ 0): the error dynamics ë + Kd ė + Kp e = 0.
     #[new]
     #[pyo3(signature = (model, kp, kd, dt = 1e-3, torque_limit = None))]
-    fn new(model: PyRef<'_, PyExoskeleton>, kp: &Bound<'_, PyAny>, kd: &Bound<'_, PyAny>, dt: f64, torque_limit: Option<&Bound<'_, PyAny>>) -> PyResult<PyClassInitializer<Self>> {
-        let c = ComputedTorque { model: model.0, kp: non_negative(kp, "kp")?, kd: non_negative(kd, "kd")?, limit: self::torque_limit(torque_limit)? };
+    fn new(
+        model: PyRef<'_, PyExoskeleton>,
+        kp: &Bound<'_, PyAny>,
+        kd: &Bound<'_, PyAny>,
+        dt: f64,
+        torque_limit: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyClassInitializer<Self>> {
+        let c = ComputedTorque {
+            model: model.0,
+            kp: non_negative(kp, "kp")?,
+            kd: non_negative(kd, "kd")?,
+            limit: self::torque_limit(torque_limit)?,
+        };
         Ok(PyClassInitializer::from(baseline(Baseline::ComputedTorque(c), dt)?).add_subclass(Self))
     }
 }

@@ -80,7 +80,12 @@ pub fn vector_out<'py, const R: usize>(py: Python<'py>, v: &SMatrix<f64, R, 1>) 
 }
 
 /// A NumPy matrix of shape (rows, cols) from row-major values.
-pub fn rows_out<'py>(py: Python<'py>, rows: usize, cols: usize, values: Vec<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+pub fn rows_out<'py>(
+    py: Python<'py>,
+    rows: usize,
+    cols: usize,
+    values: Vec<f64>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     PyArray1::from_vec(py, values).reshape([rows, cols])
 }
 

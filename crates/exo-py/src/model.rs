@@ -36,7 +36,13 @@ impl PyExoParams {
     /// A wearer of `body_mass` [kg] and `height` [m] with exoskeleton links of the given masses.
     #[staticmethod]
     #[pyo3(signature = (body_mass, height, exo_thigh_mass = DEFAULT_EXO_THIGH_MASS, exo_shank_mass = DEFAULT_EXO_SHANK_MASS, g = STANDARD_GRAVITY))]
-    fn from_anthropometrics(body_mass: f64, height: f64, exo_thigh_mass: f64, exo_shank_mass: f64, g: f64) -> PyResult<Self> {
+    fn from_anthropometrics(
+        body_mass: f64,
+        height: f64,
+        exo_thigh_mass: f64,
+        exo_shank_mass: f64,
+        g: f64,
+    ) -> PyResult<Self> {
         ExoParams::from_anthropometrics(body_mass, height, exo_thigh_mass, exo_shank_mass, g)
             .map(Self)
             .map_err(parameter_error)
@@ -83,7 +89,17 @@ impl PyExoParams {
     fn as_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
         let p = &self.0;
-        for (k, v) in [("m1", p.m1), ("m2", p.m2), ("l1", p.l1), ("l2", p.l2), ("d1", p.d1), ("d2", p.d2), ("I1", p.I1), ("I2", p.I2), ("g", p.g)] {
+        for (k, v) in [
+            ("m1", p.m1),
+            ("m2", p.m2),
+            ("l1", p.l1),
+            ("l2", p.l2),
+            ("d1", p.d1),
+            ("d2", p.d2),
+            ("I1", p.I1),
+            ("I2", p.I2),
+            ("g", p.g),
+        ] {
             d.set_item(k, v)?;
         }
         Ok(d)
@@ -134,7 +150,12 @@ impl PyExoskeleton {
     }
 
     /// C(q, q̇), shape (2,).
-    fn coriolis<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>, dq: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn coriolis<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        dq: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         Ok(vector_out(py, &self.0.coriolis(&fixed(q, "q")?, &fixed(dq, "dq")?)))
     }
 
@@ -144,13 +165,26 @@ impl PyExoskeleton {
     }
 
     /// q̈ = M⁻¹(τ − C − G), shape (2,).
-    fn forward_dynamics<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>, dq: &Bound<'py, PyAny>, tau: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let ddq = self.0.forward_dynamics(&fixed(q, "q")?, &fixed(dq, "dq")?, &fixed(tau, "tau")?).map_err(model_error)?;
+    fn forward_dynamics<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        dq: &Bound<'py, PyAny>,
+        tau: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let ddq =
+            self.0.forward_dynamics(&fixed(q, "q")?, &fixed(dq, "dq")?, &fixed(tau, "tau")?).map_err(model_error)?;
         Ok(vector_out(py, &ddq))
     }
 
     /// τ = M q̈ + C + G, shape (2,).
-    fn inverse_dynamics<'py>(&self, py: Python<'py>, q: &Bound<'py, PyAny>, dq: &Bound<'py, PyAny>, ddq: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn inverse_dynamics<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        dq: &Bound<'py, PyAny>,
+        ddq: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         Ok(vector_out(py, &self.0.inverse_dynamics(&fixed(q, "q")?, &fixed(dq, "dq")?, &fixed(ddq, "ddq")?)))
     }
 
@@ -165,13 +199,23 @@ impl PyExoskeleton {
     }
 
     /// ẋ = f(x) + g(x)u, shape (4,).
-    fn dynamics<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>, u: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn dynamics<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+        u: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         Ok(vector_out(py, &self.0.dynamics(&fixed(x, "x")?, &fixed(u, "u")?).map_err(model_error)?))
     }
 
     /// (A, B) = (∇x[f(x) + g(x)u], g(x)) at (x, u), shapes (4, 4) and (4, 2).
     #[allow(clippy::type_complexity)]
-    fn jacobians<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>, u: &Bound<'py, PyAny>) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+    fn jacobians<'py>(
+        &self,
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+        u: &Bound<'py, PyAny>,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
         let lin = self.0.jacobians(&fixed(x, "x")?, &fixed(u, "u")?).map_err(model_error)?;
         Ok((matrix_out(py, &lin.a)?, matrix_out(py, &lin.b)?))
     }
@@ -184,14 +228,21 @@ impl PyExoskeleton {
 
     /// The state [θ1, θ̇1, θ2, θ̇2] from joint positions and velocities.
     #[staticmethod]
-    fn state<'py>(py: Python<'py>, q: &Bound<'py, PyAny>, dq: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn state<'py>(
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        dq: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         Ok(vector_out(py, &join(&fixed(q, "q")?, &fixed(dq, "dq")?)))
     }
 
     /// Joint positions and velocities of a state.
     #[staticmethod]
     #[allow(clippy::type_complexity)]
-    fn split<'py>(py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+    fn split<'py>(
+        py: Python<'py>,
+        x: &Bound<'py, PyAny>,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
         let (q, dq) = split(&fixed(x, "x")?);
         Ok((vector_out(py, &q), vector_out(py, &dq)))
     }

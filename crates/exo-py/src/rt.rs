@@ -10,12 +10,24 @@ use crate::errors::{error, Kind};
 /// report as a JSON string. Releases the GIL for the whole run.
 #[pyfunction]
 #[pyo3(signature = (rate = 1000.0, seconds = 10.0, cpu = None, fifo = None, spin_us = 50))]
-fn run_loop(py: Python<'_>, rate: f64, seconds: f64, cpu: Option<usize>, fifo: Option<i32>, spin_us: u64) -> PyResult<String> {
+fn run_loop(
+    py: Python<'_>,
+    rate: f64,
+    seconds: f64,
+    cpu: Option<usize>,
+    fifo: Option<i32>,
+    spin_us: u64,
+) -> PyResult<String> {
     if !(rate.is_finite() && rate > 0.0 && seconds.is_finite() && seconds > 0.0) {
         return Err(error(Kind::Parameter, format!("rate and seconds must be finite and > 0, got {rate}, {seconds}")));
     }
-    let options =
-        LoopOptions { rate_hz: rate, ticks: (seconds * rate).round() as usize, spin_ns: spin_us * 1000, cpu, fifo_priority: fifo };
+    let options = LoopOptions {
+        rate_hz: rate,
+        ticks: (seconds * rate).round() as usize,
+        spin_ns: spin_us * 1000,
+        cpu,
+        fifo_priority: fifo,
+    };
     let report = py.detach(|| exo_loop::run(&options)).map_err(|e| error(Kind::Parameter, e.to_string()))?;
     serde_json::to_string(&report).map_err(|e| error(Kind::Input, e.to_string()))
 }

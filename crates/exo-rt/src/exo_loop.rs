@@ -6,7 +6,9 @@
 use exo_core::control::Trajectory;
 use exo_core::filter::FilterSettings;
 use exo_core::hinf::HinfSettings;
-use exo_core::lifecycle::{EffortCommand, ExoController, JointMeasurement, LifecycleError, LifecycleSettings, UpdateStatus};
+use exo_core::lifecycle::{
+    EffortCommand, ExoController, JointMeasurement, LifecycleError, LifecycleSettings, UpdateStatus,
+};
 use exo_core::trajectory::{Multisine, Sine};
 use exo_core::types::{Mat2, Mat4, Vec2, Vec4};
 use exo_core::{plant, ExoParams, Exoskeleton};

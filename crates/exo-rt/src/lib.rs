@@ -169,8 +169,7 @@ pub fn run_fixed_rate(options: &LoopOptions, mut tick: impl FnMut(usize)) -> Loo
         wake.push((now - deadline) as f64 / 1e3);
         compute.push((end - now) as f64 / 1e3);
     }
-    let mut jitter: Vec<f64> =
-        starts.windows(2).map(|w| ((w[1] - w[0]) as f64 - period as f64).abs() / 1e3).collect();
+    let mut jitter: Vec<f64> = starts.windows(2).map(|w| ((w[1] - w[0]) as f64 - period as f64).abs() / 1e3).collect();
     LoopStats {
         rate_hz: options.rate_hz,
         ticks: options.ticks,

@@ -62,7 +62,11 @@ fn main() -> ExitCode {
     row("tick compute (ctrl+plant)", &t.compute_us);
     row("controller update", &report.controller_compute_us);
     println!("deadline misses: {}; degraded updates: {}", t.deadline_misses, report.degraded_updates);
-    println!("RMS tracking error [deg]: hip {:.4}, knee {:.4}", report.rms_error[0].to_degrees(), report.rms_error[1].to_degrees());
+    println!(
+        "RMS tracking error [deg]: hip {:.4}, knee {:.4}",
+        report.rms_error[0].to_degrees(),
+        report.rms_error[1].to_degrees()
+    );
     let json = match serde_json::to_string_pretty(&report) {
         Ok(j) => j,
         Err(e) => {
