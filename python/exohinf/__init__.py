@@ -21,6 +21,14 @@ from exohinf._exohinf import (
     Reference,
 )
 from exohinf._exohinf import (
+    RiccatiReport,
+    care,
+    hinf_care,
+    hinf_care_report,
+    rho_min,
+    rho_min_bracket,
+)
+from exohinf._exohinf import (
     BaselineController,
     ComputedTorqueController,
     HinfController,
@@ -47,4 +55,10 @@ __all__ = [
     "Reference",
     "SimResult",
     "simulate",
+    "RiccatiReport",
+    "care",
+    "hinf_care",
+    "hinf_care_report",
+    "rho_min",
+    "rho_min_bracket",
 ]

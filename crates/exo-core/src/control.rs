@@ -1,6 +1,7 @@
 //! The interface every joint controller implements, so that the H∞ controller and the
 //! baselines run in the same simulator and the same real-time loop.
 
+use crate::safety::SafetyFlags;
 use crate::types::{Vec2, Vec4};
 
 /// A point of the desired joint trajectory: q_d, q̇_d and q̈_d (the feedforward needs q̈_d).
@@ -33,6 +34,8 @@ pub enum ControlStatus {
     HeldLastGain,
     /// The input (estimate or reference) was not finite; the safe torque was output.
     NonFiniteInput,
+    /// A safety fault is latched (see [`crate::safety`]): the safe torque was output.
+    Faulted,
 }
 
 /// Per-tick diagnostics. Controllers without a Riccati equation leave those fields at zero.
@@ -63,6 +66,14 @@ pub trait JointController {
     fn reset(&mut self, x0: &Vec4);
     /// The torque for the state estimate `x_hat` and the reference at this sample.
     fn update(&mut self, x_hat: &Vec4, reference: &RefPoint) -> Command;
+    /// Told before each `update` whether this sample's measurement arrived (`false`: missing,
+    /// the estimate is a prediction). The safety layer's watchdog counts these; other
+    /// controllers ignore it.
+    fn measurement(&mut self, _arrived: bool) {}
+    /// The safety layer's flags of the last update ([`SafetyFlags::NONE`] without one).
+    fn safety_flags(&self) -> SafetyFlags {
+        SafetyFlags::NONE
+    }
 }
 
 /// How the last estimator update went. Anything but `Ok` still comes with a finite estimate.

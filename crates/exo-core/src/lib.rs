@@ -16,6 +16,7 @@ pub mod model;
 pub mod params;
 pub mod plant;
 pub mod riccati;
+pub mod safety;
 pub mod trajectory;
 
 pub use model::{Exoskeleton, ModelError};

@@ -13,6 +13,7 @@ use crate::filter::{FilterSettings, HinfKalmanFilter};
 use crate::hinf::{ConfigError, HinfController, HinfSettings};
 use crate::model::Exoskeleton;
 use crate::params::ParamError;
+use crate::safety::{Safe, SafetyFlags, SafetySettings};
 use crate::types::{Mat4, Vec2, Vec4};
 
 /// State interfaces read every update, in the order of [`JointMeasurement`].
@@ -22,11 +23,23 @@ pub const ESTIMATED_INTERFACES: [&str; 4] = ["hip/position", "hip/velocity", "kn
 /// Command interfaces written every update, in the order of [`EffortCommand`].
 pub const COMMAND_INTERFACES: [&str; 2] = ["hip/effort", "knee/effort"];
 
-/// The `hip/position` and `knee/position` state interfaces [rad] (θ1, θ2).
+/// The `hip/position` and `knee/position` state interfaces [rad] (θ1, θ2). A measurement with
+/// a non-finite position is *missing*: the filter predicts through it (time update only) and the
+/// safety layer's watchdog counts it.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct JointMeasurement {
     pub hip_position: f64,
     pub knee_position: f64,
+}
+
+impl JointMeasurement {
+    /// A missing measurement (NaN positions): what to pass when no sample arrived in time.
+    pub const MISSING: Self = Self { hip_position: f64::NAN, knee_position: f64::NAN };
+
+    /// Whether both positions are finite.
+    pub fn arrived(&self) -> bool {
+        self.hip_position.is_finite() && self.knee_position.is_finite()
+    }
 }
 
 /// The `hip/effort` and `knee/effort` command interfaces [N·m] (τ1, τ2), and the estimate.
@@ -111,15 +124,58 @@ pub struct ExoController<T: Trajectory> {
     model: Exoskeleton,
     reference: T,
     state: LifecycleState,
-    parts: Option<(HinfController, HinfKalmanFilter)>,
+    parts: Option<(Safe<HinfController>, HinfKalmanFilter)>,
     period: f64,
     u_prev: Vec2,
+    /// The safety layer's settings (its `dt` is overwritten by the period).
+    safety: SafetySettings,
 }
 
 impl<T: Trajectory> ExoController<T> {
     /// `on_init`: the model and the reference to track; nothing is solved yet.
     pub fn new(model: Exoskeleton, reference: T) -> Self {
-        Self { model, reference, state: LifecycleState::Unconfigured, parts: None, period: 0.0, u_prev: Vec2::zeros() }
+        Self {
+            model,
+            reference,
+            state: LifecycleState::Unconfigured,
+            parts: None,
+            period: 0.0,
+            u_prev: Vec2::zeros(),
+            safety: SafetySettings::unlimited(),
+        }
+    }
+
+    /// The safety layer between the controller and the efforts ([`crate::safety`]). Without
+    /// this call it is [`SafetySettings::unlimited`] (only the non-finite guard); a deployment
+    /// should set e.g. [`SafetySettings::default`]. Its `dt` is overwritten by the configured
+    /// period. Allowed when not active; takes effect at once if already configured (the
+    /// latched faults are cleared).
+    pub fn set_safety(&mut self, safety: &SafetySettings) -> Result<(), LifecycleError> {
+        if self.state == LifecycleState::Active {
+            return Err(LifecycleError::WrongState { expected: LifecycleState::Inactive, found: self.state });
+        }
+        let dt = if self.period > 0.0 { self.period } else { safety.dt };
+        let settings = SafetySettings { dt, ..*safety };
+        settings.validate().map_err(LifecycleError::Parameter)?;
+        if let Some((controller, _)) = self.parts.as_mut() {
+            *controller =
+                Safe::new(controller.inner().clone(), self.model, settings).map_err(LifecycleError::Parameter)?;
+        }
+        self.safety = settings;
+        Ok(())
+    }
+
+    /// The safety layer's flags of the last update (latched faults included).
+    pub fn safety_flags(&self) -> SafetyFlags {
+        self.parts.as_ref().map_or(SafetyFlags::NONE, |(c, _)| c.flags())
+    }
+
+    /// Clears the safety layer's latched faults (see [`Safe::clear_faults`]); `activate`
+    /// clears them too.
+    pub fn clear_faults(&mut self) {
+        if let Some((controller, _)) = self.parts.as_mut() {
+            controller.clear_faults();
+        }
     }
 
     pub fn state(&self) -> LifecycleState {
@@ -152,6 +208,8 @@ impl<T: Trajectory> ExoController<T> {
         let period = 1.0 / rate;
         let controller = HinfController::new(self.model, HinfSettings { dt: period, ..settings.controller })
             .map_err(LifecycleError::Controller)?;
+        let controller = Safe::new(controller, self.model, SafetySettings { dt: period, ..self.safety })
+            .map_err(LifecycleError::Parameter)?;
         let filter = HinfKalmanFilter::new(
             self.model,
             period,
@@ -187,7 +245,11 @@ impl<T: Trajectory> ExoController<T> {
     }
 
     /// The real-time update at time `t` [s] over the period `dt` [s]: filter the measured
-    /// angles, sample the reference, compute and write the efforts.
+    /// angles, sample the reference, compute and write the efforts through the safety layer.
+    /// A missing measurement ([`JointMeasurement::MISSING`], any non-finite position) is
+    /// predicted through; past the safety layer's `watchdog_samples` in a row its watchdog
+    /// latches a fault and the efforts are its safe torque (status `Degraded` with
+    /// `ControlStatus::Faulted`).
     pub fn update(
         &mut self,
         t: f64,
@@ -200,6 +262,7 @@ impl<T: Trajectory> ExoController<T> {
             return UpdateStatus::Inactive;
         };
         let y = Vec2::new(measurement.hip_position, measurement.knee_position);
+        controller.measurement(measurement.arrived());
         let x_hat = StateEstimator::update(filter, &y, &self.u_prev);
         let out = controller.update(&x_hat, &self.reference.at(t));
         self.u_prev = out.torque;
@@ -259,5 +322,45 @@ mod tests {
         c.deactivate();
         assert_eq!(c.update(3e-3, 1e-3, &m, &mut cmd), UpdateStatus::Inactive);
         assert_eq!((cmd.hip_effort, cmd.knee_effort), (0.0, 0.0));
+    }
+
+    #[test]
+    fn watchdog_predicts_through_k_missing_measurements_then_faults() {
+        let Ok(model) = Exoskeleton::new(ExoParams::adult_default()) else { unreachable!() };
+        let mut c = ExoController::new(model, Constant(Vec2::new(0.2, 0.3)));
+        assert_eq!(c.configure(&settings()), Ok(()));
+        let safety = SafetySettings { watchdog_samples: 5, ..SafetySettings::default() };
+        assert_eq!(c.set_safety(&safety), Ok(()));
+        let bad = SafetySettings { barrier_margin: -1.0, ..safety };
+        assert!(matches!(c.set_safety(&bad), Err(LifecycleError::Parameter(ParamError { field: "barrier_margin", .. }))));
+        let x0 = Vec4::new(0.2, 0.0, 0.3, 0.0);
+        assert_eq!(c.activate(&x0), Ok(()));
+        assert!(matches!(c.set_safety(&safety), Err(LifecycleError::WrongState { .. })));
+        let mut cmd = EffortCommand::default();
+        let m = JointMeasurement { hip_position: 0.2, knee_position: 0.3 };
+        for k in 0..100 {
+            c.update(k as f64 * 1e-3, 1e-3, &m, &mut cmd);
+        }
+        let held = Vec2::new(cmd.hip_effort, cmd.knee_effort);
+        for k in 0..5 {
+            let status = c.update(0.1 + k as f64 * 1e-3, 1e-3, &JointMeasurement::MISSING, &mut cmd);
+            let expected = UpdateStatus::Degraded {
+                controller: ControlStatus::Ok,
+                estimator: EstimatorStatus::MeasurementRejected,
+            };
+            assert_eq!(status, expected);
+            assert!(c.safety_flags().contains(SafetyFlags::MEASUREMENT_MISSING));
+            // At rest the prediction stays at rest: the torque is still the gravity hold.
+            assert!((Vec2::new(cmd.hip_effort, cmd.knee_effort) - held).norm() < 1e-6 * held.norm());
+        }
+        let status = c.update(0.105, 1e-3, &JointMeasurement::MISSING, &mut cmd);
+        assert!(matches!(status, UpdateStatus::Degraded { controller: ControlStatus::Faulted, .. }));
+        assert!(c.safety_flags().contains(SafetyFlags::FAULT_WATCHDOG));
+        assert_eq!((cmd.hip_effort, cmd.knee_effort), (0.0, 0.0));
+        // Latched while measurements are back, until cleared.
+        assert!(matches!(c.update(0.106, 1e-3, &m, &mut cmd), UpdateStatus::Degraded { .. }));
+        c.clear_faults();
+        assert_eq!(c.update(0.107, 1e-3, &m, &mut cmd), UpdateStatus::Ok);
+        assert!(cmd.hip_effort.abs() <= 10.0 + 1e-12, "rate-limited restart from zero");
     }
 }

@@ -8,6 +8,7 @@ mod convert;
 mod errors;
 mod filter;
 mod model;
+mod riccati;
 mod rt;
 mod sim;
 
@@ -20,5 +21,6 @@ fn _exohinf(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<filter::PyLinearHinfFilter>()?;
     sim::register(m)?;
     rt::register(m)?;
+    riccati::register(m)?;
     Ok(())
 }

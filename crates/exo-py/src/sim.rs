@@ -20,13 +20,14 @@ use crate::filter::{estimator_from_py, estimator_status_code, ESTIMATOR_STATUS_N
 use crate::model::PyExoskeleton;
 
 /// Names of the controller status codes (index = code).
-pub const CONTROL_STATUS_NAMES: [&str; 3] = ["ok", "held_last_gain", "non_finite_input"];
+pub const CONTROL_STATUS_NAMES: [&str; 4] = ["ok", "held_last_gain", "non_finite_input", "faulted"];
 
 fn control_status_code(s: ControlStatus) -> u8 {
     match s {
         ControlStatus::Ok => 0,
         ControlStatus::HeldLastGain => 1,
         ControlStatus::NonFiniteInput => 2,
+        ControlStatus::Faulted => 3,
     }
 }
 

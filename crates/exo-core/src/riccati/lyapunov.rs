@@ -197,10 +197,10 @@ fn kronecker<const LD: usize>(n: usize, f: MatRef<'_, LD>, c: MatRef<'_, LD>, x:
         let inv = 1.0 / pivot_row[col];
         for row in rest.iter_mut().take(dim - col - 1) {
             let l = row[col] * inv;
-            if l != 0.0 {
-                for (x, y) in row.iter_mut().zip(pivot_row.iter()).skip(col + 1) {
-                    *x -= l * y;
-                }
+            // Whole rows, fixed length: the columns left of the pivot are never read again, and
+            // a fixed trip count lets the update vectorize.
+            for (x, y) in row.iter_mut().zip(pivot_row.iter()) {
+                *x -= l * y;
             }
         }
     }

@@ -15,9 +15,10 @@
 //!   swapping adjacent 1×1/2×2 blocks (Bai–Demmel, LAPACK dtrexc/dlaexc, swaps failing the
 //!   stability test are rejected). With Z = [[U11, U12], [U21, U22]], P = U21 U11⁻¹, computed by
 //!   solving U11ᵀ Pᵀ = U21ᵀ with Gaussian elimination with partial pivoting, which also yields
-//!   U11⁻¹ and so the exact reciprocal 1-norm condition number of U11. P is symmetrized; one
-//!   Newton step ([`RiccatiSettings::refine`]) then brings the residual to the rounding level
-//!   and is kept only if it lowers the residual. Optionally the Hamiltonian is balanced first by
+//!   U11⁻¹ and so the exact reciprocal 1-norm condition number of U11. P is symmetrized; when
+//!   its residual is above the rounding level ([`RiccatiSettings::refine_above`]), one Newton
+//!   step ([`RiccatiSettings::refine`]) follows, kept only if it lowers the residual (a Newton
+//!   step on a residual that is already rounding noise only adds noise, see `refine_above`). Optionally the Hamiltonian is balanced first by
 //!   a symplectic diagonal scaling ([`RiccatiSettings::balance`]).
 //! - **Warm path: Newton's method** from the previous sample's P (Newton–Kleinman in correction
 //!   form, each step a Lyapunov solve by Bartels–Stewart on the real Schur form of the closed
@@ -243,8 +244,15 @@ pub struct RiccatiSettings {
     /// Smallest accepted reciprocal 1-norm condition number of U11 (→ `IllConditioned`).
     /// Default 1e-13. Range [0, 1).
     pub min_rcond: f64,
-    /// One Newton step after the Schur solution, kept if it lowers the residual. Default `true`.
+    /// One Newton step after the Schur solution when its relative residual exceeds
+    /// `refine_above`, kept if it lowers the residual. Default `true`.
     pub refine: bool,
+    /// The refinement runs only above this relative residual. Default 1e-13 (≈ 100 n ε at
+    /// n = 4). Below it the residual is rounding noise (dominated by ε·|P||S||P|), and a Newton
+    /// step on noise moves P by up to ‖L⁻¹‖·noise, L the closed-loop Lyapunov operator: on
+    /// problems at 1.001 ρ_min that *lowered* the computed residual yet raised the error against
+    /// a 32-digit solution from ≈ 1e-10 to ≈ 1e-6 (tests/test_riccati.py). Range [0, 1).
+    pub refine_above: f64,
     /// The warm path is accepted when the relative residual is ≤ this. Default 1e-12.
     pub warm_tol: f64,
     /// Newton steps the warm path may take before falling back. Default 6. Range 0..=100.
@@ -276,6 +284,7 @@ impl Default for RiccatiSettings {
             imaginary_axis_tol: 1e-12,
             min_rcond: 1e-13,
             refine: true,
+            refine_above: 1e-13,
             warm_tol: 1e-12,
             max_newton_steps: 6,
             max_residual: 1e-8,
@@ -300,6 +309,9 @@ impl RiccatiSettings {
         }
         if !unit(self.min_rcond) {
             return Err(RiccatiError::InvalidArgument { what: "min_rcond must be in [0, 1)" });
+        }
+        if !unit(self.refine_above) {
+            return Err(RiccatiError::InvalidArgument { what: "refine_above must be in [0, 1)" });
         }
         if !unit(self.warm_tol) {
             return Err(RiccatiError::InvalidArgument { what: "warm_tol must be in [0, 1)" });
@@ -353,37 +365,23 @@ pub fn hinf_weight<const N: usize, const M: usize, const K: usize>(
     Ok((s + s.transpose()) * 0.5)
 }
 
-/// Copies an N×N matrix into NS×NS column storage (N = NS on every path that runs).
-fn to_storage<const N: usize, const NS: usize>(m: &SMatrix<f64, N, N>) -> [[f64; NS]; NS] {
-    let mut out = [[0.0; NS]; NS];
-    for (j, col) in out.iter_mut().enumerate().take(N) {
-        for (i, v) in col.iter_mut().enumerate().take(N) {
-            *v = m[(i, j)];
-        }
-    }
-    out
-}
-
-fn solve_in<const N: usize, const NS: usize, const MS: usize>(
+fn solve_in<const N: usize, const MS: usize>(
     a: &SMatrix<f64, N, N>,
     s: &SMatrix<f64, N, N>,
     q: &SMatrix<f64, N, N>,
     warm: Option<&SMatrix<f64, N, N>>,
     settings: &RiccatiSettings,
 ) -> Result<RiccatiSolution<N>, RiccatiError> {
-    let (ab, sb, qb) = (to_storage::<N, NS>(a), to_storage::<N, NS>(s), to_storage::<N, NS>(q));
-    let wb = warm.map(to_storage::<N, NS>);
-    let mut pb = [[0.0; NS]; NS];
-    let mut work = solver::Workspace::<NS, MS>::new();
+    let mut p = SMatrix::<f64, N, N>::zeros();
+    let mut work = solver::Workspace::<N, MS>::new();
     let inputs = solver::Inputs {
         n: N,
-        a: MatRef::new(&ab),
-        s: MatRef::new(&sb),
-        q: MatRef::new(&qb),
-        warm: wb.as_ref().map(|w| MatRef::new(w)),
+        a: MatRef::new(&a.data.0),
+        s: MatRef::new(&s.data.0),
+        q: MatRef::new(&q.data.0),
+        warm: warm.map(|w| MatRef::new(&w.data.0)),
     };
-    let report = solver::solve(&inputs, &mut MatMut::new(&mut pb), &mut work, settings)?;
-    let p = SMatrix::<f64, N, N>::from_fn(|i, j| pb[j][i]);
+    let report = solver::solve(&inputs, &mut MatMut::new(&mut p.data.0), &mut work, settings)?;
     Ok(RiccatiSolution { p, report })
 }
 
@@ -398,22 +396,22 @@ fn solve_fixed<const N: usize>(
     settings: &RiccatiSettings,
 ) -> Result<RiccatiSolution<N>, RiccatiError> {
     match N {
-        1 => solve_in::<N, 1, 2>(a, s, q, warm, settings),
-        2 => solve_in::<N, 2, 4>(a, s, q, warm, settings),
-        3 => solve_in::<N, 3, 6>(a, s, q, warm, settings),
-        4 => solve_in::<N, 4, 8>(a, s, q, warm, settings),
-        5 => solve_in::<N, 5, 10>(a, s, q, warm, settings),
-        6 => solve_in::<N, 6, 12>(a, s, q, warm, settings),
-        7 => solve_in::<N, 7, 14>(a, s, q, warm, settings),
-        8 => solve_in::<N, 8, 16>(a, s, q, warm, settings),
-        9 => solve_in::<N, 9, 18>(a, s, q, warm, settings),
-        10 => solve_in::<N, 10, 20>(a, s, q, warm, settings),
-        11 => solve_in::<N, 11, 22>(a, s, q, warm, settings),
-        12 => solve_in::<N, 12, 24>(a, s, q, warm, settings),
-        13 => solve_in::<N, 13, 26>(a, s, q, warm, settings),
-        14 => solve_in::<N, 14, 28>(a, s, q, warm, settings),
-        15 => solve_in::<N, 15, 30>(a, s, q, warm, settings),
-        16 => solve_in::<N, 16, 32>(a, s, q, warm, settings),
+        1 => solve_in::<N, 2>(a, s, q, warm, settings),
+        2 => solve_in::<N, 4>(a, s, q, warm, settings),
+        3 => solve_in::<N, 6>(a, s, q, warm, settings),
+        4 => solve_in::<N, 8>(a, s, q, warm, settings),
+        5 => solve_in::<N, 10>(a, s, q, warm, settings),
+        6 => solve_in::<N, 12>(a, s, q, warm, settings),
+        7 => solve_in::<N, 14>(a, s, q, warm, settings),
+        8 => solve_in::<N, 16>(a, s, q, warm, settings),
+        9 => solve_in::<N, 18>(a, s, q, warm, settings),
+        10 => solve_in::<N, 20>(a, s, q, warm, settings),
+        11 => solve_in::<N, 22>(a, s, q, warm, settings),
+        12 => solve_in::<N, 24>(a, s, q, warm, settings),
+        13 => solve_in::<N, 26>(a, s, q, warm, settings),
+        14 => solve_in::<N, 28>(a, s, q, warm, settings),
+        15 => solve_in::<N, 30>(a, s, q, warm, settings),
+        16 => solve_in::<N, 32>(a, s, q, warm, settings),
         _ => Err(RiccatiError::InvalidArgument { what: "order must be in 1..=16" }),
     }
 }

@@ -411,7 +411,7 @@ fn cold<const NS: usize, const MS: usize>(
     let mut nw = NewtonWork { res: ResidualWork { sp, ac, r }, delta, lyap: LyapunovWork { t, u, w } };
     let mut residual = newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t);
     let mut refined = false;
-    if settings.refine && residual > 0.0 {
+    if settings.refine && residual > settings.refine_above {
         // Keep the Schur P in `spare` in case the step does not help.
         dense::copy(n, n, p.rb(), &mut spare);
         if newton::step(n, p, &mut nw, &mut counters).is_ok() {

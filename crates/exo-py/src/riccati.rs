@@ -1,0 +1,388 @@
+//! The Riccati solver of exo-core, seen from Python: `care`, `hinf_care`, `hinf_care_report`,
+//! `rho_min`, `rho_min_bracket` and the read-only `RiccatiReport`.
+//!
+//! Every entry runs the core's one algorithm (`exo_core::riccati::solve_dyn`, which dispatches
+//! the runtime order to the same compile-time-sized engine the controller's fixed-size path
+//! uses), with the GIL released during the solve. Shapes, finiteness and symmetry are checked
+//! here and raise `InputError`; r, ρ and rtol outside their ranges raise `ParameterError`; a
+//! solver failure raises `RiccatiError(message, reason)` with `.reason` the status name.
+
+use exo_core::riccati::{self, RhoSearch, RiccatiError, RiccatiReport, RiccatiSettings, MAX_DYN_INPUTS, MAX_DYN_ORDER};
+use numpy::PyArray2;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::convert::{matrix, rows_out, square};
+use crate::errors::{error, riccati_error, Kind};
+
+/// What one Riccati solve found (read-only).
+///
+/// - ``residual``: ‖AᵀP + PA + Q − PSP‖_F / ‖ |Q| + |Aᵀ||P| + |P||A| + |P||S||P| ‖_F
+///   (entrywise absolute values: the residual relative to the magnitude of the terms);
+/// - ``min_eig_p``, ``max_eig_p``: the extreme eigenvalues of P;
+/// - ``max_real_closed_loop``: max Re λ(A − SP);
+/// - ``iterations``: QR sweeps plus Newton steps (``qr_sweeps``, ``newton_steps`` separately);
+/// - ``path``: ``"Schur"``, ``"SchurRefined"`` (one Newton step after the Schur method),
+///   ``"Warm"`` (Newton from ``warm_start``, accepted), ``"WarmFallbackToSchur"`` or
+///   ``"WarmFallbackToSchurRefined"``;
+/// - ``rcond``: reciprocal 1-norm condition number of U11 (NaN on the warm path);
+/// - ``imaginary_axis_distance``: min |Re λ(H)| / ‖H‖_F (NaN on the warm path).
+#[pyclass(name = "RiccatiReport", module = "exohinf", frozen)]
+#[derive(Clone)]
+pub struct PyRiccatiReport(pub RiccatiReport);
+
+#[pymethods]
+impl PyRiccatiReport {
+    #[getter]
+    fn residual(&self) -> f64 {
+        self.0.residual
+    }
+    #[getter]
+    fn min_eig_p(&self) -> f64 {
+        self.0.min_eig_p
+    }
+    #[getter]
+    fn max_eig_p(&self) -> f64 {
+        self.0.max_eig_p
+    }
+    #[getter]
+    fn max_real_closed_loop(&self) -> f64 {
+        self.0.max_real_closed_loop
+    }
+    #[getter]
+    fn iterations(&self) -> u32 {
+        self.0.iterations()
+    }
+    #[getter]
+    fn qr_sweeps(&self) -> u32 {
+        self.0.qr_sweeps
+    }
+    #[getter]
+    fn newton_steps(&self) -> u32 {
+        self.0.newton_steps
+    }
+    #[getter]
+    fn path(&self) -> &'static str {
+        self.0.path.name()
+    }
+    #[getter]
+    fn rcond(&self) -> f64 {
+        self.0.rcond
+    }
+    #[getter]
+    fn imaginary_axis_distance(&self) -> f64 {
+        self.0.imaginary_axis_distance
+    }
+
+    /// The fields as a dict.
+    fn as_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let r = &self.0;
+        d.set_item("residual", r.residual)?;
+        d.set_item("min_eig_p", r.min_eig_p)?;
+        d.set_item("max_eig_p", r.max_eig_p)?;
+        d.set_item("max_real_closed_loop", r.max_real_closed_loop)?;
+        d.set_item("iterations", r.iterations())?;
+        d.set_item("qr_sweeps", r.qr_sweeps)?;
+        d.set_item("newton_steps", r.newton_steps)?;
+        d.set_item("path", r.path.name())?;
+        d.set_item("rcond", r.rcond)?;
+        d.set_item("imaginary_axis_distance", r.imaginary_axis_distance)?;
+        Ok(d)
+    }
+
+    fn __repr__(&self) -> String {
+        let r = &self.0;
+        format!(
+            "RiccatiReport(residual={:.3e}, min_eig_p={:.6e}, max_eig_p={:.6e}, max_real_closed_loop={:.6e}, iterations={}, path='{}')",
+            r.residual,
+            r.min_eig_p,
+            r.max_eig_p,
+            r.max_real_closed_loop,
+            r.iterations(),
+            r.path.name()
+        )
+    }
+}
+
+/// Row-major (rows × cols) → column-major.
+fn col_major(rows: usize, cols: usize, v: &[f64]) -> Vec<f64> {
+    let mut out = vec![0.0; rows * cols];
+    for i in 0..rows {
+        for j in 0..cols {
+            out[i + j * rows] = v[i * cols + j];
+        }
+    }
+    out
+}
+
+/// Column-major n×n → row-major.
+fn row_major(n: usize, v: &[f64]) -> Vec<f64> {
+    let mut out = vec![0.0; n * n];
+    for i in 0..n {
+        for j in 0..n {
+            out[i * n + j] = v[i + j * n];
+        }
+    }
+    out
+}
+
+/// `name` must be symmetric: |m_ij − m_ji| ≤ 1e-12·max|m| (then it is symmetrized).
+fn check_symmetric(n: usize, v: &mut [f64], name: &str) -> PyResult<()> {
+    let big = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    for i in 0..n {
+        for j in i + 1..n {
+            let (a, b) = (v[i * n + j], v[j * n + i]);
+            if (a - b).abs() > 1e-12 * big {
+                return Err(error(
+                    Kind::Input,
+                    format!("{name} must be symmetric: {name}[{i},{j}] = {a} but {name}[{j},{i}] = {b}"),
+                ));
+            }
+            let m = 0.5 * (a + b);
+            v[i * n + j] = m;
+            v[j * n + i] = m;
+        }
+    }
+    Ok(())
+}
+
+/// A, Q (n×n, Q symmetric) and B (n×m), column-major, with the shape checks.
+struct Data {
+    n: usize,
+    m: usize,
+    a: Vec<f64>,
+    b: Vec<f64>,
+    q: Vec<f64>,
+}
+
+fn read_data(a: &Bound<'_, PyAny>, b: &Bound<'_, PyAny>, q: &Bound<'_, PyAny>) -> PyResult<Data> {
+    let (n, av) = square(a, "A")?;
+    if n == 0 || n > MAX_DYN_ORDER {
+        return Err(error(Kind::Input, format!("A: order {n} is outside 1..={MAX_DYN_ORDER}")));
+    }
+    let (bn, m, bv) = matrix(b, "B")?;
+    if bn != n || m == 0 {
+        return Err(error(Kind::Input, format!("B: expected shape ({n}, m) with m >= 1, got ({bn}, {m})")));
+    }
+    let (qn, mut qv) = square(q, "Q")?;
+    if qn != n {
+        return Err(error(Kind::Input, format!("Q: expected shape ({n}, {n}), got ({qn}, {qn})")));
+    }
+    check_symmetric(n, &mut qv, "Q")?;
+    Ok(Data { n, m, a: col_major(n, n, &av), b: col_major(n, m, &bv), q: qv })
+}
+
+/// L as (k, column-major values); identity when None.
+fn read_l(l: Option<&Bound<'_, PyAny>>, n: usize) -> PyResult<(usize, Vec<f64>)> {
+    match l {
+        None => {
+            let mut v = vec![0.0; n * n];
+            for i in 0..n {
+                v[i + i * n] = 1.0;
+            }
+            Ok((n, v))
+        }
+        Some(obj) => {
+            let (ln, k, lv) = matrix(obj, "L")?;
+            if ln != n || k == 0 {
+                return Err(error(Kind::Input, format!("L: expected shape ({n}, k) with k >= 1, got ({ln}, {k})")));
+            }
+            Ok((k, col_major(n, k, &lv)))
+        }
+    }
+}
+
+fn check_scalar(name: &str, v: f64) -> PyResult<()> {
+    if !v.is_finite() || v <= 0.0 {
+        return Err(error(Kind::Parameter, format!("{name} must be finite and > 0, got {v}")));
+    }
+    Ok(())
+}
+
+/// The Python error of a core error (`hint` is appended to solver failures).
+fn to_py(e: RiccatiError, hint: &str) -> PyErr {
+    match e {
+        RiccatiError::NonFiniteInput => error(Kind::Input, e.to_string()),
+        RiccatiError::InvalidArgument { what } => error(Kind::Input, what.to_string()),
+        other => riccati_error(format!("{other}{hint}"), other.name()),
+    }
+}
+
+/// For a failed H∞ solve: "; increase rho (rho_min ≈ …)" when ρ_min is above the ρ asked for.
+fn rho_hint(d: &Data, r: f64, rho: f64, k: usize, l: &[f64]) -> String {
+    let search = RhoSearch { initial: rho.max(1e-300), rtol: 1e-4, ..RhoSearch::default() };
+    match riccati::rho_min_dyn(d.n, d.m, k, &d.a, &d.b, &d.q, r, l, &RiccatiSettings::default(), &search) {
+        Ok(found) if found.rho > rho => format!("; increase rho (rho_min ≈ {:.6})", found.rho),
+        _ => String::new(),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn hinf_solve(
+    py: Python<'_>,
+    a: &Bound<'_, PyAny>,
+    b: &Bound<'_, PyAny>,
+    q: &Bound<'_, PyAny>,
+    r: f64,
+    rho: f64,
+    l: Option<&Bound<'_, PyAny>>,
+    warm_start: Option<&Bound<'_, PyAny>>,
+    settings: RiccatiSettings,
+) -> PyResult<(usize, Vec<f64>, RiccatiReport)> {
+    check_scalar("r", r)?;
+    check_scalar("rho", rho)?;
+    let d = read_data(a, b, q)?;
+    let (k, lv) = read_l(l, d.n)?;
+    let n = d.n;
+    let warm = match warm_start {
+        None => None,
+        Some(obj) => {
+            let (wn, wv) = square(obj, "warm_start")?;
+            if wn != n {
+                return Err(error(Kind::Input, format!("warm_start: expected shape ({n}, {n}), got ({wn}, {wn})")));
+            }
+            Some(col_major(n, n, &wv))
+        }
+    };
+    let mut s = vec![0.0; n * n];
+    riccati::hinf_weight_dyn(n, d.m, &d.b, r, rho, k, &lv, &mut s).map_err(|e| to_py(e, ""))?;
+    let mut p = vec![0.0; n * n];
+    let result = py.detach(|| riccati::solve_dyn(n, &d.a, &s, &d.q, warm.as_deref(), &mut p, &settings));
+    match result {
+        Ok(report) => Ok((n, row_major(n, &p), report)),
+        Err(e @ (RiccatiError::NonFiniteInput | RiccatiError::InvalidArgument { .. })) => Err(to_py(e, "")),
+        Err(e) => {
+            let hint = py.detach(|| rho_hint(&d, r, rho, k, &lv));
+            Err(to_py(e, &hint))
+        }
+    }
+}
+
+fn settings_with(refine: bool, balance: bool, spectra: bool) -> RiccatiSettings {
+    RiccatiSettings { refine, balance, spectra, ..RiccatiSettings::default() }
+}
+
+/// The stabilizing, positive definite solution P of the H∞ Riccati equation
+/// AᵀP + PA + Q − P[(2/r) B Bᵀ − ρ⁻² L Lᵀ]P = 0 (L = I when None), float64 (n, n).
+/// With `warm_start` (typically the previous sample's P), Newton's method from it, falling back
+/// to the ordered Schur method when it is not accepted.
+#[pyfunction]
+#[pyo3(signature = (A, B, Q, r, rho, L = None, *, warm_start = None))]
+#[allow(non_snake_case, clippy::too_many_arguments)]
+fn hinf_care<'py>(
+    py: Python<'py>,
+    A: &Bound<'py, PyAny>,
+    B: &Bound<'py, PyAny>,
+    Q: &Bound<'py, PyAny>,
+    r: f64,
+    rho: f64,
+    L: Option<&Bound<'py, PyAny>>,
+    warm_start: Option<&Bound<'py, PyAny>>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let (n, p, _) = hinf_solve(py, A, B, Q, r, rho, L, warm_start, RiccatiSettings::default())?;
+    rows_out(py, n, n, p)
+}
+
+/// As `hinf_care`, returning `(P, report)`; `refine`, `balance` and `spectra` are the solver
+/// settings of the same names (see `RiccatiReport` for the fields).
+#[pyfunction]
+#[pyo3(signature = (A, B, Q, r, rho, L = None, *, warm_start = None, refine = true, balance = false, spectra = true))]
+#[allow(non_snake_case, clippy::too_many_arguments)]
+fn hinf_care_report<'py>(
+    py: Python<'py>,
+    A: &Bound<'py, PyAny>,
+    B: &Bound<'py, PyAny>,
+    Q: &Bound<'py, PyAny>,
+    r: f64,
+    rho: f64,
+    L: Option<&Bound<'py, PyAny>>,
+    warm_start: Option<&Bound<'py, PyAny>>,
+    refine: bool,
+    balance: bool,
+    spectra: bool,
+) -> PyResult<(Bound<'py, PyArray2<f64>>, PyRiccatiReport)> {
+    let (n, p, report) = hinf_solve(py, A, B, Q, r, rho, L, warm_start, settings_with(refine, balance, spectra))?;
+    Ok((rows_out(py, n, n, p)?, PyRiccatiReport(report)))
+}
+
+#[allow(non_snake_case)]
+fn rho_search(
+    py: Python<'_>,
+    A: &Bound<'_, PyAny>,
+    B: &Bound<'_, PyAny>,
+    Q: &Bound<'_, PyAny>,
+    r: f64,
+    L: Option<&Bound<'_, PyAny>>,
+    rtol: f64,
+) -> PyResult<riccati::RhoMin> {
+    check_scalar("r", r)?;
+    if !(rtol > 0.0 && rtol < 1.0) {
+        return Err(error(Kind::Parameter, format!("rtol must be in (0, 1), got {rtol}")));
+    }
+    let d = read_data(A, B, Q)?;
+    let (k, lv) = read_l(L, d.n)?;
+    let search = RhoSearch { rtol, ..RhoSearch::default() };
+    py.detach(|| riccati::rho_min_dyn(d.n, d.m, k, &d.a, &d.b, &d.q, r, &lv, &RiccatiSettings::default(), &search))
+        .map_err(|e| to_py(e, " (no rho up to 2^64 gives a positive definite stabilizing solution)"))
+}
+
+/// The smallest ρ for which the H∞ equation has a stabilizing, positive definite solution, by
+/// bisection to the relative tolerance `rtol` (the upper, feasible end of the final bracket).
+#[pyfunction]
+#[pyo3(signature = (A, B, Q, r, L = None, rtol = 1e-6))]
+#[allow(non_snake_case)]
+fn rho_min(py: Python<'_>, A: &Bound<'_, PyAny>, B: &Bound<'_, PyAny>, Q: &Bound<'_, PyAny>, r: f64, L: Option<&Bound<'_, PyAny>>, rtol: f64) -> PyResult<f64> {
+    Ok(rho_search(py, A, B, Q, r, L, rtol)?.rho)
+}
+
+/// `(rho, lower, upper)`: ρ_min and the final bracket (lower infeasible, upper = rho feasible).
+#[pyfunction]
+#[pyo3(signature = (A, B, Q, r, L = None, rtol = 1e-6))]
+#[allow(non_snake_case)]
+fn rho_min_bracket(
+    py: Python<'_>,
+    A: &Bound<'_, PyAny>,
+    B: &Bound<'_, PyAny>,
+    Q: &Bound<'_, PyAny>,
+    r: f64,
+    L: Option<&Bound<'_, PyAny>>,
+    rtol: f64,
+) -> PyResult<(f64, f64, f64)> {
+    let found = rho_search(py, A, B, Q, r, L, rtol)?;
+    Ok((found.rho, found.lower, found.upper))
+}
+
+/// The stabilizing solution of AᵀP + PA − P B R⁻¹ Bᵀ P + Q = 0 (python-control's `care`
+/// argument order; R symmetric and invertible, possibly indefinite), float64 (n, n), n ≤ 16.
+#[pyfunction]
+#[pyo3(signature = (A, B, Q, R))]
+#[allow(non_snake_case)]
+fn care<'py>(py: Python<'py>, A: &Bound<'py, PyAny>, B: &Bound<'py, PyAny>, Q: &Bound<'py, PyAny>, R: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    let d = read_data(A, B, Q)?;
+    let (rm, mut rv) = square(R, "R")?;
+    if rm != d.m {
+        return Err(error(Kind::Input, format!("R: expected shape ({0}, {0}) to match B's {0} columns, got ({rm}, {rm})", d.m)));
+    }
+    if rm > MAX_DYN_INPUTS {
+        return Err(error(Kind::Input, format!("B: at most {MAX_DYN_INPUTS} columns, got {rm}")));
+    }
+    check_symmetric(rm, &mut rv, "R")?;
+    let n = d.n;
+    let mut s = vec![0.0; n * n];
+    riccati::care_weight_dyn(n, d.m, &d.b, &rv, &mut s).map_err(|e| to_py(e, ""))?;
+    let mut p = vec![0.0; n * n];
+    let settings = RiccatiSettings::care();
+    py.detach(|| riccati::solve_dyn(n, &d.a, &s, &d.q, None, &mut p, &settings)).map_err(|e| to_py(e, ""))?;
+    rows_out(py, n, n, row_major(n, &p))
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyRiccatiReport>()?;
+    m.add_function(wrap_pyfunction!(care, m)?)?;
+    m.add_function(wrap_pyfunction!(hinf_care, m)?)?;
+    m.add_function(wrap_pyfunction!(hinf_care_report, m)?)?;
+    m.add_function(wrap_pyfunction!(rho_min, m)?)?;
+    m.add_function(wrap_pyfunction!(rho_min_bracket, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,487 @@
+"""Validation of the Riccati solver (``exohinf.care``, ``hinf_care``, ``rho_min``) against SciPy,
+SLICOT (slycot.sb02md) and published examples.
+
+The NumPy/SciPy reference for the H∞ equation AᵀP + PA + Q − P S P = 0,
+S = (2/r) B Bᵀ − ρ⁻² L Lᵀ, poses it as a standard CARE with B̃ = [B, L] and
+R̃ = block_diag((r/2) I, −ρ² I), since B̃ R̃⁻¹ B̃ᵀ = S.
+
+Every comparison is made only where the reference itself is trustworthy: it returned, its
+solution is stabilizing, its own relative residual is ≤ 1e-10 and (for H∞) it is positive
+definite. There the solutions must agree to 1e-9 relative (Frobenius), and wherever we return a
+solution its relative residual (the report's definition, below) must be ≤ 1e-12.
+Run with ``-s`` to see the per-class summary.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+import scipy.linalg as sl
+
+import exohinf
+
+slycot = pytest.importorskip("slycot")
+
+AGREE = 1e-9
+OUR_RESIDUAL = 1e-12
+REF_RESIDUAL = 1e-10
+
+
+# --- references -------------------------------------------------------------------------------
+
+
+def hinf_weight(B, r, rho, L=None):
+    L = np.eye(B.shape[0]) if L is None else L
+    return (2.0 / r) * B @ B.T - (1.0 / rho**2) * L @ L.T
+
+
+def relative_residual(A, S, Q, P):
+    """The report's definition: ‖R‖_F / ‖ |Q| + |Aᵀ||P| + |P||A| + |P||S||P| ‖_F."""
+    R = A.T @ P + P @ A + Q - P @ S @ P
+    aA, aP, aS, aQ = map(np.abs, (A, P, S, Q))
+    return np.linalg.norm(R) / max(np.linalg.norm(aQ + aA.T @ aP + aP @ aA + aP @ aS @ aP), 1e-300)
+
+
+def scipy_hinf(A, B, Q, r, rho, L=None):
+    n = A.shape[0]
+    L = np.eye(n) if L is None else L
+    Bt = np.hstack([B, L])
+    Rt = sl.block_diag((r / 2.0) * np.eye(B.shape[1]), -(rho**2) * np.eye(L.shape[1]))
+    return sl.solve_continuous_are(A, Bt, Q, Rt)
+
+
+def slycot_care(A, S, Q):
+    X, *_ = slycot.sb02md(A.shape[0], A.copy(), S.copy(), Q.copy(), "C")
+    return X
+
+
+def trustworthy(A, S, Q, P, need_pd):
+    """The reference returned a stabilizing solution with a small residual (and PD if asked)."""
+    if P is None or not np.all(np.isfinite(P)):
+        return False
+    P = 0.5 * (P + P.T)
+    if np.linalg.eigvals(A - S @ P).real.max() >= 0:
+        return False
+    if relative_residual(A, S, Q, P) > REF_RESIDUAL:
+        return False
+    if need_pd and np.linalg.eigvalsh(P).min() <= 1e-13 * np.abs(np.linalg.eigvalsh(P)).max():
+        return False
+    return True
+
+
+def call(f, *args):
+    """f(*args), or None when it raises (LinAlgError, ValueError, slycot errors)."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return f(*args)
+    except Exception:  # noqa: BLE001 - any reference failure means "no reference"
+        return None
+
+
+def rel(P, Pr):
+    return np.linalg.norm(P - Pr) / np.linalg.norm(Pr)
+
+
+# --- problem classes --------------------------------------------------------------------------
+
+EXO = exohinf.Exoskeleton(exohinf.ExoParams.default())
+
+
+def random_system(rng, n=4, m=2, scale=10.0):
+    A = rng.normal(scale=scale, size=(n, n))
+    B = rng.normal(size=(n, m))
+    C = rng.normal(size=(n, n))
+    Q = C.T @ C + 1e-2 * np.eye(n)
+    return A, B, Q
+
+
+def exo_system(rng):
+    x = np.array([rng.uniform(-1, 1), rng.uniform(-3, 3), rng.uniform(0, 1.5), rng.uniform(-3, 3)])
+    u = rng.uniform(-20, 20, size=2)
+    A, B = EXO.jacobians(x, u)
+    q_pos = 10 ** rng.uniform(0, 5)
+    q_vel = 10 ** rng.uniform(0, 2)
+    return A, B, np.diag([q_pos, q_vel, q_pos, q_vel])
+
+
+def build_problems():
+    """(class, kind, A, B, Q, r, rho or R) tuples; kind is 'lqr' (care) or 'hinf'."""
+    rng = np.random.default_rng(20240601)
+    problems = []
+    # LQR via care (R = (r/2) I), well conditioned.
+    for i in range(500):
+        A, B, Q = random_system(rng, scale=[1.0, 10.0, 50.0][i % 3])
+        r = 10 ** rng.uniform(-3, -2)
+        problems.append(("lqr", "lqr", A, B, Q, (r / 2) * np.eye(2)))
+    # Indefinite H∞ at 1.5–5 ρ_min, random systems.
+    for i in range(550):
+        A, B, Q = random_system(rng, scale=[1.0, 10.0][i % 2])
+        r = 10 ** rng.uniform(-3, -2)
+        rho = exohinf.rho_min(A, B, Q, r, rtol=1e-9) * rng.uniform(1.5, 5.0)
+        problems.append(("hinf", "hinf", A, B, Q, r, rho))
+    # Near ρ_min: ρ = 1.001 ρ_min.
+    for i in range(350):
+        A, B, Q = random_system(rng, scale=[1.0, 10.0][i % 2])
+        r = 10 ** rng.uniform(-3, -2)
+        rho = exohinf.rho_min(A, B, Q, r, rtol=1e-9) * 1.001
+        problems.append(("hinf_near_rho_min", "hinf", A, B, Q, r, rho))
+    # Exoskeleton Jacobians, the brief's weight ranges, ρ in [1.2, 20] where feasible.
+    while sum(1 for p in problems if p[0] == "exoskeleton") < 350:
+        A, B, Q = exo_system(rng)
+        r = 10 ** rng.uniform(-3, -2)
+        rho = rng.uniform(1.2, 20.0)
+        problems.append(("exoskeleton", "hinf", A, B, Q, r, rho))
+    # Badly conditioned: a diagonal similarity of spread 10^±2 (strongly non-normal, badly
+    # scaled A and B), Q with entries from 1e-3 to 1e5; LQR and H∞ at 2 ρ_min.
+    for i in range(300):
+        A0, B0, _ = random_system(rng, scale=3.0)
+        d = 10 ** rng.uniform(-2, 2, size=4)
+        A = np.diag(d) @ A0 @ np.diag(1 / d)
+        B = np.diag(d) @ B0
+        Q = np.diag(10 ** rng.uniform(-3, 5, size=4))
+        r = 10 ** rng.uniform(-3, -2)
+        if i % 2 == 0:
+            problems.append(("badly_conditioned_lqr", "lqr", A, B, Q, (r / 2) * np.eye(2)))
+        else:
+            rho = 2.0 * exohinf.rho_min(A, B, Q, r, rtol=1e-9)
+            problems.append(("badly_conditioned_hinf", "hinf", A, B, Q, r, rho))
+    return problems
+
+
+@pytest.fixture(scope="module")
+def results():
+    """Solve every problem with exohinf, SciPy and slycot; collect per-class statistics."""
+    stats = {}
+    for prob in build_problems():
+        cls, kind, A, B, Q = prob[:5]
+        if kind == "lqr":
+            R = prob[5]
+            S = B @ np.linalg.solve(R, B.T)
+            ours = call(exohinf.care, A, B, Q, R)
+            ref = call(sl.solve_continuous_are, A, B, Q, R)
+            need_pd = False
+        else:
+            r, rho = prob[5], prob[6]
+            S = hinf_weight(B, r, rho)
+            ours = call(exohinf.hinf_care, A, B, Q, r, rho)
+            ref = call(scipy_hinf, A, B, Q, r, rho)
+            need_pd = True
+        sly = call(slycot_care, A, S, Q)
+        st = stats.setdefault(
+            cls,
+            dict(problems=0, ours_ok=0, scipy_good=0, slycot_good=0, ours_fail_where_scipy_good=0,
+                 ours_fail_where_slycot_good=0, max_rel_scipy=0.0, max_rel_slycot=0.0,
+                 max_residual=0.0, over_agree_scipy=0, over_agree_slycot=0, examples=[]),
+        )
+        st["problems"] += 1
+        if ours is not None:
+            st["ours_ok"] += 1
+            st["max_residual"] = max(st["max_residual"], relative_residual(A, S, Q, ours))
+        for name, P in (("scipy", ref), ("slycot", sly)):
+            if trustworthy(A, S, Q, P, need_pd):
+                st[f"{name}_good"] += 1
+                if ours is None:
+                    st[f"ours_fail_where_{name}_good"] += 1
+                    st["examples"].append((name, prob))
+                else:
+                    e = rel(ours, P)
+                    st[f"max_rel_{name}"] = max(st[f"max_rel_{name}"], e)
+                    if e > AGREE:
+                        st[f"over_agree_{name}"] += 1
+                        st["examples"].append((name, prob))
+    print("\nRiccati validation summary (relative Frobenius errors):")
+    for cls, st in stats.items():
+        print(
+            f"  {cls:24s} n={st['problems']:4d} ours_ok={st['ours_ok']:4d} scipy_good={st['scipy_good']:4d} "
+            f"slycot_good={st['slycot_good']:4d} max_rel_scipy={st['max_rel_scipy']:.1e} "
+            f"max_rel_slycot={st['max_rel_slycot']:.1e} max_residual={st['max_residual']:.1e} "
+            f"fail_vs_scipy={st['ours_fail_where_scipy_good']} fail_vs_slycot={st['ours_fail_where_slycot_good']} "
+            f">1e-9: {st['over_agree_scipy']}/{st['over_agree_slycot']}"
+        )
+    return stats
+
+
+def test_at_least_2000_problems(results):
+    assert sum(st["problems"] for st in results.values()) >= 2000
+    # Every class has a trustworthy SciPy reference for most of its problems.
+    for cls, st in results.items():
+        assert st["scipy_good"] >= 0.5 * st["problems"], cls
+
+
+def test_our_residual_is_at_the_rounding_level(results):
+    for cls, st in results.items():
+        assert st["max_residual"] <= OUR_RESIDUAL, (cls, st["max_residual"])
+
+
+def test_we_solve_whatever_scipy_and_slycot_solve(results):
+    for cls, st in results.items():
+        assert st["ours_fail_where_scipy_good"] == 0, (cls, st["examples"][:2])
+        assert st["ours_fail_where_slycot_good"] == 0, (cls, st["examples"][:2])
+
+
+def test_agreement_with_scipy_and_slycot(results):
+    for cls, st in results.items():
+        assert st["max_rel_scipy"] <= AGREE, (cls, st["max_rel_scipy"])
+        assert st["max_rel_slycot"] <= AGREE, (cls, st["max_rel_slycot"])
+
+
+# --- published examples -----------------------------------------------------------------------
+
+
+def test_slicot_sb02md_documentation_example():
+    # A = [[0,1],[0,0]], Q = diag(1,2), G = [[0,0],[0,1]] (B = [0;1], R = 1) → X = [[2,1],[1,2]].
+    X = exohinf.care([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], np.diag([1.0, 2.0]), [[1.0]])
+    np.testing.assert_allclose(X, [[2.0, 1.0], [1.0, 2.0]], rtol=0, atol=1e-14)
+
+
+def test_matlab_care_documentation_example():
+    a = np.array([[-3.0, 2.0], [1.0, 1.0]])
+    b = np.array([[0.0], [1.0]])
+    c = np.array([[1.0, -1.0]])
+    X = exohinf.care(a, b, c.T @ c, [[3.0]])
+    np.testing.assert_allclose(X, [[0.5895, 1.8216], [1.8216, 8.8188]], atol=5e-5)
+    np.testing.assert_allclose(X, sl.solve_continuous_are(a, b, c.T @ c, [[3.0]]), rtol=1e-13)
+
+
+# --- ρ_min ------------------------------------------------------------------------------------
+
+# At x = 0, u = 0 (default parameters), r = 0.01, L = I: the boundary where the stabilizing P
+# turns positive definite (P has an eigenvalue through ∞ there), cross-checked against SciPy below.
+RHO_MIN_AT_REST = [
+    (np.eye(4), 1.3195276),
+    (np.diag([1e4, 10.0, 1e4, 10.0]), 5.5983315),
+    (np.diag([1e5, 100.0, 1e5, 100.0]), 12.0725098),
+]
+
+
+@pytest.mark.parametrize("Q, expected", RHO_MIN_AT_REST)
+def test_rho_min_of_the_exoskeleton_at_rest(Q, expected):
+    A, B = EXO.jacobians(np.zeros(4), np.zeros(2))
+    rho, lower, upper = exohinf.rho_min_bracket(A, B, Q, 0.01)
+    assert rho == upper and lower < upper <= lower * (1 + 1e-6)
+    assert abs(rho - expected) <= 2e-6 * expected
+    assert exohinf.rho_min(A, B, Q, 0.01) == rho
+    # Above: success, and SciPy agrees the solution is positive definite and stabilizing.
+    P, report = exohinf.hinf_care_report(A, B, Q, 0.01, 1.001 * rho)
+    Ps = scipy_hinf(A, B, Q, 0.01, 1.001 * rho)
+    assert report.min_eig_p > 0 and np.linalg.eigvalsh(Ps).min() > 0
+    assert rel(P, Ps) <= AGREE
+    # Below: a typed failure, and SciPy's stabilizing solution is indefinite there.
+    with pytest.raises(exohinf.RiccatiError) as err:
+        exohinf.hinf_care(A, B, Q, 0.01, 0.999 * rho)
+    assert err.value.reason == "NotPositiveDefinite"
+    assert "rho_min" in str(err.value)
+    assert np.linalg.eigvalsh(scipy_hinf(A, B, Q, 0.01, 0.999 * rho)).min() < 0
+
+
+def test_no_stabilizing_solution_is_typed_far_below_rho_min():
+    A, B = EXO.jacobians(np.zeros(4), np.zeros(2))
+    with pytest.raises(exohinf.RiccatiError) as err:
+        exohinf.hinf_care(A, B, np.eye(4), 0.01, 1.0)
+    assert err.value.reason == "NoStabilizingSolution"
+    assert "Re" in str(err.value) and "increase rho" in str(err.value)
+    with pytest.raises(np.linalg.LinAlgError):  # SciPy agrees: eigenvalues on the axis
+        scipy_hinf(A, B, np.eye(4), 0.01, 1.0)
+
+
+def test_rho_min_random_bracket_is_consistent_with_scipy():
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        A, B, Q = random_system(rng)
+        r = 0.005
+        rho, lower, upper = exohinf.rho_min_bracket(A, B, Q, r, rtol=1e-8)
+        Pu = scipy_hinf(A, B, Q, r, 1.0001 * upper)
+        assert np.linalg.eigvalsh(Pu).min() > 0
+        Pl = call(scipy_hinf, A, B, Q, r, 0.9999 * lower)
+        S = hinf_weight(B, r, 0.9999 * lower)
+        assert Pl is None or not trustworthy(A, S, Q, Pl, need_pd=True)
+
+
+# --- the exoskeleton along a gait: warm vs cold -----------------------------------------------
+
+
+def test_warm_path_along_a_gait_matches_the_cold_path():
+    Q = np.diag([100.0, 1.0, 100.0, 1.0])
+    r, rho = 0.01, 5.0
+    P_prev = None
+    paths = {}
+    worst = 0.0
+    for t in np.arange(0.0, 1.0, 1e-3):
+        w = 2 * math.pi
+        x = np.array([0.4 * math.sin(w * t), 0.4 * w * math.cos(w * t), 0.6 * (1 - math.cos(w * t)), 0.6 * w * math.sin(w * t)])
+        u = EXO.gravity(np.array([x[0], x[2]]))
+        A, B = EXO.jacobians(x, u)
+        P_cold, rep_cold = exohinf.hinf_care_report(A, B, Q, r, rho)
+        if P_prev is not None:
+            P_warm, rep_warm = exohinf.hinf_care_report(A, B, Q, r, rho, warm_start=P_prev)
+            paths[rep_warm.path] = paths.get(rep_warm.path, 0) + 1
+            worst = max(worst, rel(P_warm, P_cold))
+            assert rep_warm.residual <= 1e-12
+            assert rep_warm.max_real_closed_loop < 0 and rep_warm.min_eig_p > 0
+        P_prev = P_cold
+    assert worst <= 1e-10, worst
+    assert paths.get("Warm", 0) >= 990, paths
+    # The certificate-only setting (the controller's) gives the same P.
+    P_c, rep_c = exohinf.hinf_care_report(A, B, Q, r, rho, warm_start=P_prev, spectra=False)
+    assert rep_c.path == "Warm" and math.isnan(rep_c.min_eig_p)
+    assert rel(P_c, P_cold) <= 1e-10
+
+
+def test_warm_start_far_off_falls_back_to_schur():
+    A, B = EXO.jacobians(np.array([0.3, 0.5, 0.4, -0.5]), np.zeros(2))
+    Q = np.diag([100.0, 1.0, 100.0, 1.0])
+    P_cold = exohinf.hinf_care(A, B, Q, 0.01, 5.0)
+    P, rep = exohinf.hinf_care_report(A, B, Q, 0.01, 5.0, warm_start=-1e3 * np.eye(4))
+    assert rep.path.startswith("WarmFallbackToSchur")
+    assert rel(P, P_cold) <= 1e-12
+
+
+# --- larger orders ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("n", [8, 12, 16])
+def test_care_larger_orders_against_scipy(n):
+    rng = np.random.default_rng(n)
+    worst, worst_res = 0.0, 0.0
+    for i in range(40):
+        m = 1 + i % 4
+        A, B, Q = random_system(rng, n=n, m=m, scale=[1.0, 5.0][i % 2])
+        R = np.diag(10 ** rng.uniform(-2, 1, size=m))
+        if i % 3 == 2:  # an indefinite R (an H∞-type CARE)
+            L = rng.normal(size=(n, 1))
+            B = np.hstack([B, L])
+            R = sl.block_diag(R, [[-(10.0**2)]])
+        P = exohinf.care(A, B, Q, R)
+        Ps = sl.solve_continuous_are(A, B, Q, R)
+        S = B @ np.linalg.solve(R, B.T)
+        assert trustworthy(A, S, Q, Ps, need_pd=False)
+        worst = max(worst, rel(P, Ps))
+        worst_res = max(worst_res, relative_residual(A, S, Q, P))
+    assert worst <= AGREE and worst_res <= OUR_RESIDUAL, (worst, worst_res)
+
+
+# --- ill-conditioned and degenerate problems --------------------------------------------------
+
+
+def test_nearly_uncontrollable_unstable_mode_is_ill_conditioned_or_solved_accurately():
+    # An unstable mode reached through ε: P ~ 1/ε². Either we solve it with a small residual,
+    # or we say IllConditioned — never a silent wrong answer.
+    for eps in [1e-2, 1e-4, 1e-6, 1e-8, 1e-10]:
+        A = np.diag([1.0, -1.0])
+        B = np.array([[eps], [1.0]])
+        Q = np.eye(2)
+        try:
+            P = exohinf.care(A, B, Q, [[1.0]])
+        except exohinf.RiccatiError as e:
+            assert e.reason in ("IllConditioned", "NoStabilizingSolution"), e.reason
+            assert eps <= 1e-6
+            continue
+        S = B @ B.T
+        assert relative_residual(A, S, Q, P) <= OUR_RESIDUAL
+        assert np.linalg.eigvals(A - S @ P).real.max() < 0
+
+
+def test_uncontrollable_mode_on_the_axis_is_no_stabilizing_solution():
+    A = np.array([[0.0, 1.0], [-1.0, 0.0]])
+    with pytest.raises(exohinf.RiccatiError) as err:
+        exohinf.care(A, [[0.0], [0.0]], np.eye(2), [[1.0]])
+    assert err.value.reason in ("NoStabilizingSolution", "IllConditioned")
+    with pytest.raises(exohinf.RiccatiError) as err:
+        exohinf.care([[0.0]], [[1.0]], [[1.0]], [[-1.0]])  # P² + 1 = 0: H has ±i
+    assert err.value.reason == "NoStabilizingSolution"
+
+
+# --- the report -------------------------------------------------------------------------------
+
+
+def test_report_fields_are_what_they_say():
+    A, B = EXO.jacobians(np.array([0.2, 1.0, 0.5, -1.0]), np.array([3.0, 1.0]))
+    Q = np.diag([1e4, 10.0, 1e4, 10.0])
+    r, rho = 0.005, 8.0
+    P, rep = exohinf.hinf_care_report(A, B, Q, r, rho)
+    S = hinf_weight(B, r, rho)
+    assert rep.path in ("Schur", "SchurRefined")
+    assert rep.residual == pytest.approx(relative_residual(A, S, Q, P), rel=1e-6, abs=1e-18)
+    ev = np.linalg.eigvalsh(P)
+    assert rep.min_eig_p == pytest.approx(ev.min(), rel=1e-10)
+    assert rep.max_eig_p == pytest.approx(ev.max(), rel=1e-10)
+    assert rep.max_real_closed_loop == pytest.approx(np.linalg.eigvals(A - S @ P).real.max(), rel=1e-9)
+    assert rep.iterations == rep.qr_sweeps + rep.newton_steps > 0
+    assert 0 < rep.rcond <= 1 and 0 < rep.imaginary_axis_distance < 1
+    d = rep.as_dict()
+    assert d["path"] == rep.path and d["residual"] == rep.residual
+    assert "RiccatiReport(" in repr(rep)
+    with pytest.raises(AttributeError):
+        rep.residual = 0.0  # read-only
+
+
+def test_balancing_gives_the_same_solution():
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        A0, B, Q = random_system(rng)
+        d = 10 ** rng.uniform(-2, 2, size=4)
+        A = np.diag(d) @ A0 @ np.diag(1 / d)
+        rho = 2 * exohinf.rho_min(A, B, Q, 0.01)
+        P = exohinf.hinf_care(A, B, Q, 0.01, rho)
+        Pb, rep = exohinf.hinf_care_report(A, B, Q, 0.01, rho, balance=True)
+        assert rel(Pb, P) <= AGREE and rep.residual <= OUR_RESIDUAL
+
+
+def test_general_L_and_B_shapes():
+    rng = np.random.default_rng(5)
+    A, B, Q = random_system(rng, n=4, m=3)
+    L = rng.normal(size=(4, 2))
+    rho = 3 * exohinf.rho_min(A, B, Q, 0.01, L)
+    P = exohinf.hinf_care(A, B, Q, 0.01, rho, L)
+    np.testing.assert_allclose(P, scipy_hinf(A, B, Q, 0.01, rho, L), rtol=1e-9, atol=1e-9 * np.abs(P).max())
+    assert P.dtype == np.float64 and P.shape == (4, 4)
+    # n = 6 through hinf_care too.
+    A6, B6, Q6 = random_system(rng, n=6, m=2)
+    rho6 = 2 * exohinf.rho_min(A6, B6, Q6, 0.01)
+    P6 = exohinf.hinf_care(A6, B6, Q6, 0.01, rho6)
+    assert rel(P6, scipy_hinf(A6, B6, Q6, 0.01, rho6)) <= AGREE
+
+
+# --- argument errors --------------------------------------------------------------------------
+
+
+def test_bad_arguments_raise_specific_errors():
+    A, B = EXO.jacobians(np.zeros(4), np.zeros(2))
+    Q = np.eye(4)
+    with pytest.raises(exohinf.ParameterError, match="r must be"):
+        exohinf.hinf_care(A, B, Q, 0.0, 5.0)
+    with pytest.raises(exohinf.ParameterError, match="rho must be"):
+        exohinf.hinf_care(A, B, Q, 0.01, -1.0)
+    with pytest.raises(exohinf.ParameterError, match="rho must be"):
+        exohinf.hinf_care(A, B, Q, 0.01, math.inf)
+    with pytest.raises(exohinf.InputError, match="B: expected shape"):
+        exohinf.hinf_care(A, B[:3], Q, 0.01, 5.0)
+    with pytest.raises(exohinf.InputError, match="A: expected shape"):
+        exohinf.hinf_care(A[:, :3], B, Q, 0.01, 5.0)
+    with pytest.raises(exohinf.InputError, match="finite"):
+        exohinf.hinf_care(np.where(A == 1.0, np.nan, A), B, Q, 0.01, 5.0)
+    Qa = Q.copy()
+    Qa[0, 1] = 0.5
+    with pytest.raises(exohinf.InputError, match="Q must be symmetric"):
+        exohinf.hinf_care(A, B, Qa, 0.01, 5.0)
+    with pytest.raises(exohinf.InputError, match="L: expected shape"):
+        exohinf.hinf_care(A, B, Q, 0.01, 5.0, np.eye(3))
+    with pytest.raises(exohinf.InputError, match="warm_start"):
+        exohinf.hinf_care(A, B, Q, 0.01, 5.0, warm_start=np.eye(3))
+    with pytest.raises(exohinf.InputError, match="R is singular"):
+        exohinf.care(A, B, Q, np.zeros((2, 2)))
+    with pytest.raises(exohinf.InputError, match="R must be symmetric"):
+        exohinf.care(A, B, Q, [[1.0, 2.0], [0.0, 1.0]])
+    with pytest.raises(exohinf.InputError, match="R: expected shape"):
+        exohinf.care(A, B, Q, np.eye(3))
+    with pytest.raises(exohinf.InputError, match="order"):
+        exohinf.care(np.eye(17), np.ones((17, 1)), np.eye(17), [[1.0]])
+    with pytest.raises(exohinf.ParameterError, match="rtol"):
+        exohinf.rho_min(A, B, Q, 0.01, rtol=2.0)
+    # Errors are also the standard Python types.
+    assert issubclass(exohinf.InputError, ValueError)
+    assert issubclass(exohinf.RiccatiError, np.linalg.LinAlgError)
