@@ -3,6 +3,8 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
 OUT ?= out
+# The tests solve thousands of 4×4 problems with SciPy: one BLAS thread is much faster there.
+export OPENBLAS_NUM_THREADS ?= 1
 SOURCES := pyproject.toml Cargo.toml $(shell find crates python -name '*.rs' -o -name 'Cargo.toml' 2>/dev/null)
 
 .PHONY: reproduce test
