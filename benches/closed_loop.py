@@ -39,6 +39,26 @@ DURATION = 10.0
 TARGET_MS = 50.0
 
 
+def cpu_times() -> list[int] | None:
+    """The aggregate CPU counters of /proc/stat (user nice system idle iowait irq softirq
+    steal …, in clock ticks), or None off Linux."""
+    try:
+        with open("/proc/stat", encoding="ascii") as f:
+            return [int(v) for v in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+
+
+def contention(before: list[int] | None, after: list[int] | None) -> dict[str, float] | None:
+    """Shares of the machine's CPU time during the timing: idle and stolen by the hypervisor
+    (a shared VM's steal makes every timing slower, whatever the code)."""
+    if before is None or after is None:
+        return None
+    delta = [b - a for a, b in zip(before, after)]
+    total = max(sum(delta[:8]), 1)
+    return {"idle_share": (delta[3] + delta[4]) / total, "steal_share": delta[7] / total}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "closed_loop.json")
@@ -63,10 +83,12 @@ def main() -> None:
     result = rust_run()  # warm-up (and the record the NumPy run replays the noise of)
     assert result.outcome == "completed" and len(result) == round(DURATION / design.dt)
     rust_s = []
+    counters = cpu_times()
     for _ in range(args.repeat):
         start = time.perf_counter()
         rust_run()
         rust_s.append(time.perf_counter() - start)
+    rust_contention = contention(counters, cpu_times())
     rust_median = statistics.median(rust_s)
 
     # The NumPy oracle on the same loop: its own model, SciPy's ARE, SciPy's periodic spline.
@@ -136,6 +158,7 @@ def main() -> None:
             "processor": platform.processor(),
             "cpus": os.cpu_count(),
             "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+            "during_rust_timing": rust_contention,
             "numpy": np.__version__,
         },
     }
@@ -151,6 +174,12 @@ def main() -> None:
     how = "the full run" if args.numpy_seconds == DURATION else f"{args.numpy_seconds:g} s simulated, scaled ×{DURATION / args.numpy_seconds:g}"
     print(f"NumPy  (exohinf.reference): {numpy_run:.2f} s for {how} → {numpy_scaled:.1f} s ({report['numpy']['per_sample_us']:.0f} µs/sample)")
     print(f"ratio NumPy / Rust: {report['ratio_numpy_over_rust']:.0f}×")
+    if rust_contention is not None:
+        print(
+            f"machine during the Rust timing: {rust_contention['idle_share']:.0%} idle, "
+            f"{rust_contention['steal_share']:.0%} stolen by the hypervisor, load {report['machine']['load_average_1min']:.2f} "
+            f"on {os.cpu_count()} CPUs"
+        )
     print(
         f"agreement over the first {n_np} samples: angles {agreement['max_abs_angle_rad']:.1e} rad, "
         f"velocities {agreement['max_abs_velocity_rad_s']:.1e} rad/s, torques {agreement['max_torque_rel_to_peak']:.1e} of peak"

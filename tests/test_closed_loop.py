@@ -14,14 +14,14 @@ Tolerances (every run is 1 s = 1000 samples at 1 kHz, 4 RK4 substeps):
 * angles and velocities: absolute, ≤ 1e-8 rad and rad/s (the target); measured ≤ 3e-12 rad and
   ≤ 4e-10 rad/s;
 * torques: relative to the run's peak torque per joint (a pointwise relative error is
-  meaningless where τ crosses zero), ≤ 1e-8; measured ≤ 1e-9;
+  meaningless where τ crosses zero), ≤ 1e-8; measured ≤ 5e-10;
 * V = ½eᵀPe: relative to the run's peak, ≤ 1e-8.
 
 Where the differences come from (so why 1e-8 is tight, not loose): rounding in the model and
 RK4 (≈1e-16 per step) and, dominating, the Riccati solutions. The Rust warm-started Newton
 accepts a relative residual up to ``warm_tol`` = 1e-12, which, through the conditioning of the
-H∞ Riccati equation here (cond P ≈ 5·10⁴), leaves up to ≈2e-10 relative error in P and K; at
-a 5° initial offset that is up to ≈5e-8 N·m of torque in the first samples (≈3e-10 of the peak).
+H∞ Riccati equation here (cond P ≈ 5·10⁴), leaves up to ≈5e-10 relative error in P and K; at
+a 5° initial offset that is up to ≈5e-8 N·m of torque in the first samples (≈5e-10 of the peak).
 A wrong semantic (linearizing at u = 0 instead of u_prev, a missing substep, an off-by-one in
 the held torque) moves the trajectories by ≥ 1e-6: ``test_a_semantic_change_is_detected``
 shows one.
@@ -313,7 +313,7 @@ def test_controller_step_by_step() -> None:
 
     The agreement is limited by the Rust warm start: Newton stops once the relative residual is
     ≤ 1e-12 (``RiccatiSettings::warm_tol``); the conditioning of the H∞ Riccati equation here
-    turns that into up to ≈2e-10 relative error in P and K. So the tolerances scale with the
+    turns that into up to ≈5e-10 relative error in P and K. So the tolerances scale with the
     residual the Rust solve reports: relative error of P and K ≤ 1e-11 + 2000·residual, and
     |Δu| ≤ 1e-10·max(1 N·m, |Ke|) + 2000·residual·|Ke| (only the feedback part depends on P;
     the feedforward τ_d is the same formula on both sides). At rounding-level residuals
@@ -336,7 +336,7 @@ def test_controller_step_by_step() -> None:
         rust_c.reset(estimates[0])
         np_c.reset(estimates[0])
         assert rel(rust_c.P, np_c.P) <= 1e-12 and rel(rust_c.K, np_c.K) <= 1e-12
-        worst = {"u_abs": 0.0, "u_rel_fb": 0.0, "P": 0.0, "K": 0.0, "u_rel_fb_rounding": 0.0, "residual": 0.0}
+        worst = {"u_abs": 0.0, "u_rel_fb": 0.0, "P": 0.0, "K": 0.0, "u_rel_fb_rounding": 0.0, "residual": 0.0, "rounding_steps": 0}
         for k in range(len(run)):
             q, dq, ddq = rust_ref.evaluate(run.t[k])
             ur = rust_c.update(estimates[k], q, dq, ddq)
@@ -355,10 +355,11 @@ def test_controller_step_by_step() -> None:
             worst["P"], worst["K"] = max(worst["P"], dp), max(worst["K"], dk)
             worst["residual"] = max(worst["residual"], residual)
             if residual <= 1e-14:
+                worst["rounding_steps"] += 1
                 worst["u_rel_fb_rounding"] = max(worst["u_rel_fb_rounding"], du / max(1.0, feedback))
         stats.append((label, worst))
     for label, worst in stats:
-        print(f"\n{label}: " + ", ".join(f"{k} {v:.2e}" for k, v in worst.items()))
+        print(f"\n{label} ({len(run)} steps): " + ", ".join(f"{k} {v:.2e}" for k, v in worst.items()))
     assert all(w["u_rel_fb_rounding"] <= 1e-10 for _, w in stats), stats
 
 

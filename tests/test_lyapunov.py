@@ -46,8 +46,8 @@ r = 0.01, ρ = 8, 5° initial offsets):
   paper's feedback-only law on gait;
 * the sampled eq. 67 holds as printed at 95–100 % of the samples; at the others the change of P
   and the dt term account for the excess (the identity holds to ≤ 1e-11 of its scale);
-* V rises at 10–49 % of the samples; every rise is at a sample where ρ²‖d̃‖² ≥ ‖ê‖²_Q, without
-  needing the tolerance; the rises are small (≤ 1.2 % of V(0), at the impulse) except with the
+* V rises at 10–49 % of the samples; every rise above rounding level (1e-12 V(0)) is at a
+  sample where ρ²‖d̃‖² ≥ ‖ê‖²_Q, without needing the tolerance; the rises are small (≤ 1.2 % of V(0), at the impulse) except with the
   filter, where x̂ starts on the reference and the first updates pull it to the offset plant
   (a rise of 20 % of V(0) at t = 0). With the external d̃ alone the rises are not explained: in
   the runs without disturbance none of them is at a sample where ρ²‖g d‖² ≥ ‖e‖²_Q.
@@ -240,16 +240,21 @@ def test_where_the_lyapunov_function_increases(name: str) -> None:
     m = a.n - 1
     rise = np.diff(a.V)
     up = rise > 0.0
-    gap = RHO**2 * np.sum(a.d_total**2, axis=1) - a.eq_hat[:m]
+    # Rises below 1e-12 V(0) are rounding (V falls to 1e-27 V(0) in setpoint1): counted, but the
+    # strict condition is asserted on the others only.
+    significant = rise > 1e-12 * a.V[0]
+    d2 = RHO**2 * np.sum(a.d_total**2, axis=1)
+    gap = d2 - a.eq_hat[:m]
     gap_external = RHO**2 * np.sum(a.d_ext**2, axis=1) - a.eq_true[:m]
-    slack = 1e-9 * (RHO**2 * np.sum(a.d_total**2, axis=1) + a.eq_hat[:m]) + 1e-300
+    slack = 1e-9 * (d2 + a.eq_hat[:m]) + 1e-12 * float(np.max(d2 + a.eq_hat[:m]))
     holds = gap >= -a.sampling - slack
-    strict = float(np.mean(gap[up] >= 0.0)) if up.any() else 1.0
-    external = float(np.mean(gap_external[up] >= 0.0)) if up.any() else 1.0
+    strict = float(np.mean(gap[significant] >= 0.0)) if significant.any() else 1.0
+    external = float(np.mean(gap_external[significant] >= 0.0)) if significant.any() else 1.0
     print(
-        f"\n{name}: V rises at {np.mean(up):.3f} of samples, largest rise {np.max(rise):.3e} "
-        f"({np.max(rise) / a.V[0]:.2e} of V(0), at t = {np.argmax(rise) * DT:.3f} s); rises where ρ²‖d̃‖² ≥ ‖ê‖²_Q: {strict:.4f} strictly, "
-        f"{np.mean(holds[up]) if up.any() else 1.0:.4f} with the tolerance; with the external d̃ only: {external:.4f}"
+        f"\n{name}: V rises at {np.mean(up):.3f} of samples ({np.mean(significant):.3f} above 1e-12 V(0)), "
+        f"largest rise {np.max(rise):.3e} ({np.max(rise) / a.V[0]:.2e} of V(0), at t = {np.argmax(rise) * DT:.3f} s); "
+        f"significant rises where ρ²‖d̃‖² ≥ ‖ê‖²_Q: {strict:.4f} strictly, "
+        f"{np.mean(holds[up]) if up.any() else 1.0:.4f} of all rises with the tolerance; with the external d̃ only: {external:.4f}"
     )
     assert np.all(holds[up]), f"{name}: {np.count_nonzero(up & ~holds)} rises of V where ρ²‖d̃‖² < ‖ê‖²_Q − tol"
     # Measured for these runs: no rise needs the tolerance (the ΔP and dt terms are smaller

@@ -34,6 +34,7 @@ from exohinf._exohinf import (
     HinfController,
     SlidingModeController,
 )
+from exohinf._exohinf import Fault, SafeController, SafetySettings
 from exohinf.sim import SimResult, simulate
 
 __all__ = [
@@ -55,6 +56,9 @@ __all__ = [
     "Reference",
     "SimResult",
     "simulate",
+    "Fault",
+    "SafeController",
+    "SafetySettings",
     "RiccatiReport",
     "care",
     "hinf_care",

@@ -388,7 +388,7 @@ from typing import Callable, Optional  # noqa: E402
 
 from exohinf._errors import RiccatiError  # noqa: E402
 
-__all__ += [  # noqa: PLE0605
+__all__ += [
     "hinf_care",
     "HinfController",
     "HinfKalmanFilter",
@@ -411,13 +411,9 @@ PD_RTOL = 1e-13
 MAX_RESIDUAL = 1e-8
 
 
-def _matrix(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
-    return _array(name, value, shape)
-
-
 def _symmetric_psd(name: str, value: object, n: int, definite: bool = False) -> np.ndarray:
     """The symmetric part of a symmetric (to 1e-12 of its largest entry) PSD (or PD) matrix."""
-    m = _matrix(name, value, (n, n))
+    m = _array(name, value, (n, n))
     scale = float(np.max(np.abs(m))) if m.size else 0.0
     if np.max(np.abs(m - m.T)) > 1e-12 * scale:
         raise ParameterError(f"{name} must be symmetric")
@@ -550,7 +546,7 @@ class HinfController:
             raise ParameterError(f'mode must be "feedforward" or "paper", got {mode!r}')
         self.r, self.rho, self.dt, self.mode = float(r), float(rho), float(dt), mode
         self.torque_limit = _torque_limit(torque_limit)
-        self.L = np.eye(4) if L is None else _matrix("L", L, (4, 4))
+        self.L = np.eye(4) if L is None else _array("L", L, (4, 4))
         self.u_prev = np.zeros(2)
         self.P, self.K = self.gain_at(np.zeros(4), np.zeros(2))
         self.V = 0.0
@@ -691,9 +687,9 @@ class HinfKalmanFilter:
         self.Q = _symmetric_psd("Q", Q, 4)
         self.R = _symmetric_psd("R", R, 2, definite=True)
         self.W = np.eye(4) if W is None else _symmetric_psd("W", W, 4)
-        self.H = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]]) if H is None else _matrix("H", H, (2, 4))
+        self.H = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]]) if H is None else _array("H", H, (2, 4))
         self.R_inv = np.linalg.inv(self.R)
-        self.x = np.zeros(4) if x0 is None else _matrix("x0", x0, (4,)).copy()
+        self.x = np.zeros(4) if x0 is None else _array("x0", x0, (4,)).copy()
         self.P0 = np.eye(4) if P0 is None else _symmetric_psd("P0", P0, 4)
         self.P = self.P0.copy()
         self.fallbacks = 0
@@ -703,7 +699,7 @@ class HinfKalmanFilter:
     def reset(self, x0: object = None) -> None:
         """Restarts from x0 (default: the current estimate) with P = P0; clears ``fallbacks``."""
         if x0 is not None:
-            self.x = _matrix("x0", x0, (4,)).copy()
+            self.x = _array("x0", x0, (4,)).copy()
         self.P = self.P0.copy()
         self.fallbacks = 0
         self.primed = False

@@ -7,20 +7,39 @@ delayed measured state with the angle noise on θ1 and θ2, velocities exact); t
 torque is held over [t, t + dt) while the plant — its own :class:`~exohinf.Exoskeleton`, which
 may differ from the controller's model — is integrated by RK4 with ``substeps`` steps, plus the
 :class:`~exohinf.Disturbance` torque (its exact mean over the sample; noise: the current sample).
+Injected faults (:class:`~exohinf.Fault`, ``faults=[...]``) act on the measured angles (dropout,
+stuck sensor, spike), on the torque reaching the plant (actuator saturation, motor loss) and on the
+plant (shank load, load torque); each sample the controller is told whether the measurement
+arrived (the watchdog of a :class:`~exohinf.SafeController` counts the missing ones).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 import numpy.typing as npt
 
 from exohinf import _exohinf
-from exohinf._exohinf import CONTROL_STATUS_NAMES, ESTIMATOR_STATUS_NAMES
+from exohinf._errors import ParameterError
+from exohinf._exohinf import (
+    CONTROL_STATUS_NAMES,
+    ESTIMATOR_STATUS_NAMES,
+    FAULT_NAMES,
+    SAFETY_FLAG_BITS,
+    SAFETY_FLAG_NAMES,
+)
 
-__all__ = ["SimResult", "simulate", "CONTROL_STATUS_NAMES", "ESTIMATOR_STATUS_NAMES"]
+__all__ = [
+    "SimResult",
+    "simulate",
+    "CONTROL_STATUS_NAMES",
+    "ESTIMATOR_STATUS_NAMES",
+    "FAULT_NAMES",
+    "SAFETY_FLAG_NAMES",
+    "SAFETY_FLAG_BITS",
+]
 
 Array = npt.NDArray[np.float64]
 
@@ -38,9 +57,15 @@ class SimResult:
     ``control_status`` (codes into :data:`CONTROL_STATUS_NAMES`), ``estimator_status`` (codes
     into :data:`ESTIMATOR_STATUS_NAMES`). ``dt`` [s]; ``outcome`` is ``"completed"`` or
     ``"plant_failed"`` (the loop diverged; ``failure`` says when, and the columns stop there).
+
+    Faults and safety: ``u_plant`` (N, 2) the torque reaching the plant (``u`` after the injected
+    actuator faults); ``faults`` (N,) the injected faults active at each sample, bit i =
+    :data:`FAULT_NAMES`\[i] (see :meth:`fault_active`); ``safety`` (N,) the controller's safety
+    flags after its update (bits :data:`SAFETY_FLAG_BITS`, names :data:`SAFETY_FLAG_NAMES`; 0
+    without a :class:`~exohinf.SafeController`; see :meth:`flag`). ``y`` is NaN at a dropout.
     """
 
-    _COLUMNS = ("t", "x", "x_hat", "x_ref", "u", "d", "d_tilde", "y", "V")
+    _COLUMNS = ("t", "x", "x_hat", "x_ref", "u", "d", "d_tilde", "y", "V", "u_plant", "faults", "safety")
 
     def __init__(self, data: dict[str, Any]) -> None:
         self._data = data
@@ -55,6 +80,9 @@ class SimResult:
         self.y: Array = data["y"]
         self.V: Array = data["V"]
         self.diagnostics: dict[str, np.ndarray] = data["diagnostics"]
+        self.u_plant: Array = data["u_plant"]
+        self.faults: npt.NDArray[np.uint32] = data["faults"]
+        self.safety: npt.NDArray[np.uint32] = data["safety"]
         self.outcome: str = data["outcome"]
         self.failure: str | None = data["failure"]
 
@@ -86,6 +114,18 @@ class SimResult:
         failed = np.isin(estimator, [names.index("measurement_rejected"), names.index("prediction_failed")])
         out["estimator_failures"] = int(np.count_nonzero(failed))
         return out
+
+    def fault_active(self, name: str) -> npt.NDArray[np.bool_]:
+        """Per sample, whether an injected fault of kind ``name`` (in :data:`FAULT_NAMES`) acted."""
+        if name not in FAULT_NAMES:
+            raise ParameterError(f"fault name must be one of {FAULT_NAMES}, got {name!r}")
+        return (self.faults & np.uint32(1 << FAULT_NAMES.index(name))) != 0
+
+    def flag(self, name: str) -> npt.NDArray[np.bool_]:
+        """Per sample, whether the safety flag ``name`` (in :data:`SAFETY_FLAG_NAMES`) was set."""
+        if name not in SAFETY_FLAG_NAMES:
+            raise ParameterError(f"safety flag name must be one of {SAFETY_FLAG_NAMES}, got {name!r}")
+        return (self.safety & np.uint32(SAFETY_FLAG_BITS[SAFETY_FLAG_NAMES.index(name)])) != 0
 
     def to_csv(self, path: str | Path) -> Path:
         """Writes every column (one row per sample, a header line naming them) to ``path``."""
@@ -121,6 +161,7 @@ def simulate(
     substeps: int = 4,
     delay: int = 0,
     x_hat0: npt.ArrayLike | None = None,
+    faults: Sequence[_exohinf.Fault] | None = None,
 ) -> SimResult:
     """Runs the closed loop for ``duration`` seconds (round(duration/dt) samples).
 
@@ -131,9 +172,13 @@ def simulate(
     estimate handed to the estimator's and controller's reset (default x0); ``noise_std``
     [rad]: angle noise, a number or per joint; ``seed``: of the noise streams (the same seed
     gives the same run); ``dt``: sample period (default and required: the controller's, and the
-    estimator's); ``delay``: sensor delay in samples. Raises ParameterError for out-of-range
-    settings and InputError for malformed arrays.
+    estimator's); ``delay``: sensor delay in samples; ``faults``: injected
+    :class:`~exohinf.Fault`\ s. Raises ParameterError for out-of-range settings (also ``seed``,
+    ``substeps``, ``delay`` that are not integers in range) and InputError for malformed arrays.
     """
+    _integer("seed", seed, 0, 2**64 - 1)
+    _integer("substeps", substeps, 1, 2**32 - 1)
+    _integer("delay", delay, 0, 2**63 - 1)
     data = _exohinf._simulate(
         plant,
         controller,
@@ -148,5 +193,14 @@ def simulate(
         substeps=substeps,
         delay=delay,
         x_hat0=x_hat0,
+        faults=faults,
     )
     return SimResult(data)
+
+
+def _integer(name: str, value: Any, lo: int, hi: int) -> None:
+    """Raises ParameterError unless ``value`` is an integer (not a bool) in [lo, hi]."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise ParameterError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
+    if not lo <= int(value) <= hi:
+        raise ParameterError(f"{name} must be an integer in [{lo}, {hi}], got {value}")

@@ -42,18 +42,38 @@ fn bench(c: &mut Criterion) {
         b.iter(|| riccati::solve(black_box(&a), black_box(&s), black_box(&q), black_box(&no_refine)))
     });
     group.bench_function("warm_newton", |b| {
-        b.iter(|| riccati::solve_warm(black_box(&a), black_box(&s), black_box(&q), black_box(&p_prev), black_box(&settings)))
+        b.iter(|| {
+            riccati::solve_warm(black_box(&a), black_box(&s), black_box(&q), black_box(&p_prev), black_box(&settings))
+        })
     });
     let certificates = RiccatiSettings { spectra: false, ..settings };
     group.bench_function("cold_schur_certificates", |b| {
         b.iter(|| riccati::solve(black_box(&a), black_box(&s), black_box(&q), black_box(&certificates)))
     });
     group.bench_function("warm_newton_certificates", |b| {
-        b.iter(|| riccati::solve_warm(black_box(&a), black_box(&s), black_box(&q), black_box(&p_prev), black_box(&certificates)))
+        b.iter(|| {
+            riccati::solve_warm(
+                black_box(&a),
+                black_box(&s),
+                black_box(&q),
+                black_box(&p_prev),
+                black_box(&certificates),
+            )
+        })
     });
     let mut p = [0.0; 16];
     group.bench_function("cold_schur_dyn_entry", |b| {
-        b.iter(|| riccati::solve_dyn(4, black_box(a.as_slice()), black_box(s.as_slice()), black_box(q.as_slice()), None, &mut p, &settings))
+        b.iter(|| {
+            riccati::solve_dyn(
+                4,
+                black_box(a.as_slice()),
+                black_box(s.as_slice()),
+                black_box(q.as_slice()),
+                None,
+                &mut p,
+                &settings,
+            )
+        })
     });
     group.finish();
 }

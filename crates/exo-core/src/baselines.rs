@@ -243,7 +243,9 @@ mod tests {
         let mut ff = lqr;
         let tau = m.inverse_dynamics(&reference.q, &reference.dq, &reference.ddq);
         assert!((ff.update(&reference.state(), &reference).torque - tau).norm() < 1e-12 * tau.norm());
-        let Ok(mut plain) = LqrOnce::new(m, &q, 0.01, &x_op, &u_op, false, TorqueLimit::default()) else { unreachable!() };
+        let Ok(mut plain) = LqrOnce::new(m, &q, 0.01, &x_op, &u_op, false, TorqueLimit::default()) else {
+            unreachable!()
+        };
         assert_eq!(plain.update(&reference.state(), &reference).torque, u_op);
         assert!(matches!(
             LqrOnce::new(m, &q, 0.0, &x_op, &u_op, true, TorqueLimit::default()),

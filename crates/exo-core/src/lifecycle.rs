@@ -332,7 +332,10 @@ mod tests {
         let safety = SafetySettings { watchdog_samples: 5, ..SafetySettings::default() };
         assert_eq!(c.set_safety(&safety), Ok(()));
         let bad = SafetySettings { barrier_margin: -1.0, ..safety };
-        assert!(matches!(c.set_safety(&bad), Err(LifecycleError::Parameter(ParamError { field: "barrier_margin", .. }))));
+        assert!(matches!(
+            c.set_safety(&bad),
+            Err(LifecycleError::Parameter(ParamError { field: "barrier_margin", .. }))
+        ));
         let x0 = Vec4::new(0.2, 0.0, 0.3, 0.0);
         assert_eq!(c.activate(&x0), Ok(()));
         assert!(matches!(c.set_safety(&safety), Err(LifecycleError::WrongState { .. })));

@@ -229,7 +229,11 @@ impl SafetySettings {
                 return fail("torque_limit", self.torque_limit[j], "> 0 per joint (inf for no limit)");
             }
             if !(self.torque_rate_limit[j] > 0.0) {
-                return fail("torque_rate_limit", self.torque_rate_limit[j], "> 0 per joint [N m/s] (inf for no limit)");
+                return fail(
+                    "torque_rate_limit",
+                    self.torque_rate_limit[j],
+                    "> 0 per joint [N m/s] (inf for no limit)",
+                );
             }
         }
         if !(self.dt.is_finite() && self.dt > 0.0) {
@@ -245,7 +249,8 @@ impl SafetySettings {
             if !(self.q_max[j] - self.q_min[j] > 2.0 * self.barrier_margin) {
                 return fail("q_max", self.q_max[j], "> q_min + 2 barrier_margin [rad] (inf for no limit)");
             }
-            for (field, v) in [("barrier_stiffness", self.barrier_stiffness[j]), ("barrier_damping", self.barrier_damping[j])]
+            for (field, v) in
+                [("barrier_stiffness", self.barrier_stiffness[j]), ("barrier_damping", self.barrier_damping[j])]
             {
                 if !(v.is_finite() && v >= 0.0) {
                     return fail(field, v, "finite and >= 0 per joint");
@@ -278,7 +283,7 @@ pub struct Safe<C> {
     flags: SafetyFlags,
 }
 
-impl<C: JointController> Safe<C> {
+impl<C> Safe<C> {
     /// Wraps `inner`; `model` gives the gravity torque of [`SafeTorque::GravityHold`].
     pub fn new(inner: C, model: Exoskeleton, settings: SafetySettings) -> Result<Self, ParamError> {
         settings.validate()?;
@@ -294,8 +299,27 @@ impl<C: JointController> Safe<C> {
         })
     }
 
+    /// The same safety layer (settings, model) around `inner`, in the state after a reset
+    /// (no fault latched, soft start from zero torque).
+    pub fn wrap<D>(&self, inner: D) -> Safe<D> {
+        Safe {
+            inner,
+            model: self.model,
+            settings: self.settings,
+            last_torque: Vec2::zeros(),
+            last_q: Vec2::zeros(),
+            missing: 0,
+            latched: SafetyFlags::NONE,
+            flags: SafetyFlags::NONE,
+        }
+    }
+
     pub fn inner(&self) -> &C {
         &self.inner
+    }
+
+    pub fn model(&self) -> &Exoskeleton {
+        &self.model
     }
 
     pub fn inner_mut(&mut self) -> &mut C {
@@ -530,7 +554,8 @@ mod tests {
 
     #[test]
     fn barrier_pushes_back_inside_the_margin_and_beyond_the_limit() {
-        let settings = SafetySettings { torque_rate_limit: Vec2::new(f64::INFINITY, f64::INFINITY), ..Default::default() };
+        let settings =
+            SafetySettings { torque_rate_limit: Vec2::new(f64::INFINITY, f64::INFINITY), ..Default::default() };
         let mut s = safe(Vec2::zeros(), settings);
         let r = RefPoint { q: Vec2::new(0.5, 0.8), ..RefPoint::default() };
         // Knee 2° inside the lower margin of 5°, moving towards the limit at 1 rad/s.
@@ -554,7 +579,8 @@ mod tests {
     fn reference_outside_the_range_is_clamped() {
         let m = model();
         let pd = PdGravity { model: m, kp: Vec2::new(100.0, 100.0), kd: Vec2::zeros(), limit: TorqueLimit::default() };
-        let settings = SafetySettings { torque_rate_limit: Vec2::new(f64::INFINITY, f64::INFINITY), ..Default::default() };
+        let settings =
+            SafetySettings { torque_rate_limit: Vec2::new(f64::INFINITY, f64::INFINITY), ..Default::default() };
         let Ok(mut s) = Safe::new(pd, m, settings) else { unreachable!() };
         let hi = 115.0 * DEG;
         let x = crate::model::join(&Vec2::new(hi, 0.5), &Vec2::zeros());

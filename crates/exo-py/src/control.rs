@@ -2,7 +2,7 @@
 //! every controller pyclass implements [`ControllerHandle`], and [`handle`] is the one place
 //! that lists them.
 
-use exo_core::baselines::{ComputedTorque, PdGravity, SlidingMode, TorqueLimit};
+use exo_core::baselines::{ComputedTorque, LqrOnce, PdGravity, SlidingMode, TorqueLimit};
 use exo_core::control::{JointController, RefPoint};
 use exo_core::hinf::{ConfigError, HinfController, HinfSettings, Mode, SampledCheck};
 use exo_core::types::{Mat4, Vec2, Vec4};
@@ -23,11 +23,17 @@ pub trait ControllerHandle {
 }
 
 /// Applies `f` to the controller behind `obj` (the one list of controller pyclasses).
-fn with_handle<R>(obj: &Bound<'_, PyAny>, f: impl FnOnce(&dyn ControllerHandle) -> R) -> PyResult<R> {
+pub(crate) fn with_handle<R>(obj: &Bound<'_, PyAny>, f: impl FnOnce(&dyn ControllerHandle) -> R) -> PyResult<R> {
+    if let Ok(c) = obj.cast::<crate::safety::PySafeController>() {
+        return crate::safety::with_safe(c, f);
+    }
     if let Ok(c) = obj.cast::<PyHinfController>() {
         return Ok(f(&*c.try_borrow()?));
     }
     if let Ok(c) = obj.cast::<PyBaseline>() {
+        return Ok(f(c.get()));
+    }
+    if let Ok(c) = obj.cast::<crate::pycontroller::PyPythonController>() {
         return Ok(f(c.get()));
     }
     Err(error(Kind::Input, format!("controller: expected an exohinf controller, got {}", obj.get_type().name()?)))
@@ -272,11 +278,14 @@ impl PyHinfController {
 }
 
 /// The baselines, one Rust type each, behind one Python base class.
+// LqrOnce carries its design (Q, P, K): a few hundred bytes, copied once per run.
+#[allow(clippy::large_enum_variant)]
 #[derive(Clone, Copy)]
 enum Baseline {
     PdGravity(PdGravity),
     ComputedTorque(ComputedTorque),
     SlidingMode(SlidingMode),
+    LqrOnce(LqrOnce),
 }
 
 /// A baseline controller (PD + gravity, computed torque, sliding mode); build one with the
@@ -293,6 +302,7 @@ impl ControllerHandle for PyBaseline {
             Baseline::PdGravity(c) => Box::new(c),
             Baseline::ComputedTorque(c) => Box::new(c),
             Baseline::SlidingMode(c) => Box::new(c),
+            Baseline::LqrOnce(c) => Box::new(c),
         }
     }
     fn dt(&self) -> f64 {
@@ -431,11 +441,77 @@ impl PySlidingMode {
     }
 }
 
+/// LQR designed once at a fixed operating point (the "linearize once" approach): with (A, B)
+/// the Jacobians at (x_op, u_op), AᵀP + PA + Q − P((2/r)BBᵀ)P = 0 (the H∞ equation as ρ → ∞,
+/// the same weighting as `HinfController`), K = (1/r)BᵀP, u = u_ff − K(x̂ − x_d) with u_ff the
+/// flatness feedforward τ_d when `feedforward` (default) and u_op otherwise.
+#[pyclass(name = "LqrController", module = "exohinf", extends = PyBaseline, frozen)]
+pub struct PyLqr(LqrOnce);
+
+#[pymethods]
+#[allow(non_snake_case)]
+impl PyLqr {
+    /// `Q` (4×4 symmetric PSD), `r` > 0; the operating point `x_op` (default rest, x = 0) and
+    /// `u_op` (default G(q_op), the torque holding x_op at rest); `feedforward`: add τ_d =
+    /// M(q_d)q̈_d + C + G (default) or u_op (the classic linearize-once LQR).
+    #[new]
+    #[pyo3(signature = (model, Q, r, x_op = None, u_op = None, dt = 1e-3, feedforward = true, torque_limit = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        model: PyRef<'_, PyExoskeleton>,
+        Q: &Bound<'_, PyAny>,
+        r: f64,
+        x_op: Option<&Bound<'_, PyAny>>,
+        u_op: Option<&Bound<'_, PyAny>>,
+        dt: f64,
+        feedforward: bool,
+        torque_limit: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyClassInitializer<Self>> {
+        let m = model.0;
+        let x_op: Vec4 = x_op.map_or(Ok(Vec4::zeros()), |x| fixed(x, "x_op"))?;
+        let u_op: Vec2 = match u_op {
+            Some(u) => fixed(u, "u_op")?,
+            None => m.gravity(&Vec2::new(x_op[0], x_op[2])),
+        };
+        let c = LqrOnce::new(m, &fixed(Q, "Q")?, r, &x_op, &u_op, feedforward, self::torque_limit(torque_limit)?)
+            .map_err(config_error)?;
+        Ok(PyClassInitializer::from(baseline(Baseline::LqrOnce(c), dt)?).add_subclass(Self(c)))
+    }
+
+    /// The fixed gain K = (1/r)BᵀP, shape (2, 4).
+    #[getter]
+    fn K<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        matrix_out(py, self.0.gain())
+    }
+
+    /// The Riccati solution P at the operating point, shape (4, 4).
+    #[getter]
+    fn P<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        matrix_out(py, self.0.p())
+    }
+
+    #[getter]
+    fn x_op<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        vector_out(py, self.0.operating_point().0)
+    }
+
+    #[getter]
+    fn u_op<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        vector_out(py, self.0.operating_point().1)
+    }
+
+    #[getter]
+    fn feedforward(&self) -> bool {
+        self.0.feedforward()
+    }
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyHinfController>()?;
     m.add_class::<PyBaseline>()?;
     m.add_class::<PyPdGravity>()?;
     m.add_class::<PyComputedTorque>()?;
     m.add_class::<PySlidingMode>()?;
+    m.add_class::<PyLqr>()?;
     Ok(())
 }

@@ -3,13 +3,17 @@
 
 use pyo3::prelude::*;
 
+mod batch;
 mod control;
 mod convert;
 mod errors;
+mod faults;
 mod filter;
 mod model;
+mod pycontroller;
 mod riccati;
 mod rt;
+mod safety;
 mod sim;
 
 #[pymodule]
@@ -20,6 +24,10 @@ fn _exohinf(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<filter::PyHinfKalmanFilter>()?;
     m.add_class::<filter::PyLinearHinfFilter>()?;
     sim::register(m)?;
+    batch::register(m)?;
+    pycontroller::register(m)?;
+    safety::register(m)?;
+    faults::register(m)?;
     rt::register(m)?;
     riccati::register(m)?;
     Ok(())

@@ -287,7 +287,7 @@ fn hinf_care<'py>(
 /// As `hinf_care`, returning `(P, report)`; `refine`, `balance` and `spectra` are the solver
 /// settings of the same names (see `RiccatiReport` for the fields).
 #[pyfunction]
-#[pyo3(signature = (A, B, Q, r, rho, L = None, *, warm_start = None, refine = true, balance = false, spectra = true))]
+#[pyo3(signature = (A, B, Q, r, rho, L = None, *, warm_start = None, refine = true, balance = true, spectra = true))]
 #[allow(non_snake_case, clippy::too_many_arguments)]
 fn hinf_care_report<'py>(
     py: Python<'py>,
@@ -332,7 +332,15 @@ fn rho_search(
 #[pyfunction]
 #[pyo3(signature = (A, B, Q, r, L = None, rtol = 1e-6))]
 #[allow(non_snake_case)]
-fn rho_min(py: Python<'_>, A: &Bound<'_, PyAny>, B: &Bound<'_, PyAny>, Q: &Bound<'_, PyAny>, r: f64, L: Option<&Bound<'_, PyAny>>, rtol: f64) -> PyResult<f64> {
+fn rho_min(
+    py: Python<'_>,
+    A: &Bound<'_, PyAny>,
+    B: &Bound<'_, PyAny>,
+    Q: &Bound<'_, PyAny>,
+    r: f64,
+    L: Option<&Bound<'_, PyAny>>,
+    rtol: f64,
+) -> PyResult<f64> {
     Ok(rho_search(py, A, B, Q, r, L, rtol)?.rho)
 }
 
@@ -358,11 +366,20 @@ fn rho_min_bracket(
 #[pyfunction]
 #[pyo3(signature = (A, B, Q, R))]
 #[allow(non_snake_case)]
-fn care<'py>(py: Python<'py>, A: &Bound<'py, PyAny>, B: &Bound<'py, PyAny>, Q: &Bound<'py, PyAny>, R: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+fn care<'py>(
+    py: Python<'py>,
+    A: &Bound<'py, PyAny>,
+    B: &Bound<'py, PyAny>,
+    Q: &Bound<'py, PyAny>,
+    R: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let d = read_data(A, B, Q)?;
     let (rm, mut rv) = square(R, "R")?;
     if rm != d.m {
-        return Err(error(Kind::Input, format!("R: expected shape ({0}, {0}) to match B's {0} columns, got ({rm}, {rm})", d.m)));
+        return Err(error(
+            Kind::Input,
+            format!("R: expected shape ({0}, {0}) to match B's {0} columns, got ({rm}, {rm})", d.m),
+        ));
     }
     if rm > MAX_DYN_INPUTS {
         return Err(error(Kind::Input, format!("B: at most {MAX_DYN_INPUTS} columns, got {rm}")));

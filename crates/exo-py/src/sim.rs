@@ -46,7 +46,7 @@ fn scalar(obj: &Bound<'_, PyAny>) -> Option<f64> {
 }
 
 /// A per-joint pair from a number (both joints) or an array of shape (2,).
-fn pair(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec2> {
+pub(crate) fn pair(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec2> {
     match scalar(obj) {
         Some(v) if v.is_finite() => Ok(Vec2::new(v, v)),
         Some(v) => Err(error(Kind::Input, format!("{name}: {v} is not finite"))),
@@ -55,7 +55,7 @@ fn pair(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec2> {
 }
 
 /// A joint index from 0 / 1 or "hip" / "knee".
-fn joint_index(obj: &Bound<'_, PyAny>) -> Option<PyResult<usize>> {
+pub(crate) fn joint_index(obj: &Bound<'_, PyAny>) -> Option<PyResult<usize>> {
     if let Ok(s) = obj.cast::<PyString>() {
         return Some(match s.to_str() {
             Ok("hip") => Ok(0),
@@ -72,7 +72,7 @@ fn joint_index(obj: &Bound<'_, PyAny>) -> Option<PyResult<usize>> {
 
 /// Torques on the joints from either a joint (index or name) and a `value`, or an array of
 /// shape (2,) (then `value` must be None).
-fn joint_vector(obj: &Bound<'_, PyAny>, value: Option<f64>, what: &str) -> PyResult<Vec2> {
+pub(crate) fn joint_vector(obj: &Bound<'_, PyAny>, value: Option<f64>, what: &str) -> PyResult<Vec2> {
     match (joint_index(obj), value) {
         (Some(j), Some(v)) => {
             let mut out = Vec2::zeros();
@@ -87,7 +87,7 @@ fn joint_vector(obj: &Bound<'_, PyAny>, value: Option<f64>, what: &str) -> PyRes
 
 /// The data of a reference, owned (the core trajectories borrow it).
 #[derive(Clone, Debug)]
-enum RefData {
+pub(crate) enum RefData {
     Constant(Vec2),
     MinJerk { q0: Vec2, segments: Vec<MinJerkSegment> },
     Multisine { offset: Vec2, sines: [Vec<Sine>; 2] },
@@ -109,7 +109,7 @@ impl RefData {
 /// A joint reference q_d(t) with analytic q̇_d and q̈_d, evaluated in Rust.
 #[pyclass(name = "Reference", module = "exohinf", frozen)]
 #[derive(Clone)]
-pub struct PyReference(RefData);
+pub struct PyReference(pub(crate) RefData);
 
 impl PyReference {
     fn checked(data: RefData, to_error: fn(ParamError) -> PyErr) -> PyResult<Self> {
@@ -365,6 +365,9 @@ fn columns<'py>(py: Python<'py>, r: SimResult) -> PyResult<Bound<'py, PyDict>> {
     for (name, rows) in [("u", &r.u), ("d", &r.d), ("y", &r.y)] {
         d.set_item(name, rows_out(py, n, 2, flat(rows))?)?;
     }
+    d.set_item("u_plant", rows_out(py, n, 2, flat(&r.u_plant))?)?;
+    d.set_item("faults", PyArray1::from_slice(py, &r.injected))?;
+    d.set_item("safety", PyArray1::from_iter(py, r.safety.iter().map(|f| f.bits())))?;
     d.set_item("V", PyArray1::from_iter(py, r.diagnostics.iter().map(|g| g.lyapunov)))?;
     let diag = PyDict::new(py);
     diag.set_item("residual", PyArray1::from_iter(py, r.diagnostics.iter().map(|g| g.residual)))?;
@@ -390,7 +393,7 @@ fn columns<'py>(py: Python<'py>, r: SimResult) -> PyResult<Bound<'py, PyDict>> {
 }
 
 /// Checks that a component designed for `own` runs at the simulation's `dt`.
-fn same_dt(what: &str, own: f64, dt: f64) -> PyResult<()> {
+pub(crate) fn same_dt(what: &str, own: f64, dt: f64) -> PyResult<()> {
     if (own - dt).abs() > 1e-12 * dt {
         return Err(error(
             Kind::Parameter,
@@ -402,7 +405,7 @@ fn same_dt(what: &str, own: f64, dt: f64) -> PyResult<()> {
 
 /// One closed-loop run (see `exohinf.simulate`); returns the dict of columns.
 #[pyfunction]
-#[pyo3(name = "_simulate", signature = (plant, controller, reference, duration, estimator = None, x0 = None, noise_std = None, disturbance = None, seed = 0, dt = None, substeps = 4, delay = 0, x_hat0 = None))]
+#[pyo3(name = "_simulate", signature = (plant, controller, reference, duration, estimator = None, x0 = None, noise_std = None, disturbance = None, seed = 0, dt = None, substeps = 4, delay = 0, x_hat0 = None, faults = None))]
 #[allow(clippy::too_many_arguments)]
 fn simulate<'py>(
     py: Python<'py>,
@@ -419,10 +422,12 @@ fn simulate<'py>(
     substeps: u32,
     delay: usize,
     x_hat0: Option<&Bound<'py, PyAny>>,
+    faults: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let design_dt = controller_dt(controller)?;
     let dt = dt.unwrap_or(design_dt);
     same_dt("the controller", design_dt, dt)?;
+    let python_errors = crate::pycontroller::error_slot(controller);
     let mut controller = controller_from_py(controller)?;
     let mut estimator = match estimator {
         Some(obj) => {
@@ -448,6 +453,7 @@ fn simulate<'py>(
         delay_samples: delay,
         seed,
         disturbance: disturbance.map(|d| d.0.clone()),
+        faults: crate::faults::faults_from_py(faults, plant.0.params().l2)?,
     };
     let model = plant.0;
     let result = py.detach(move || {
@@ -457,6 +463,7 @@ fn simulate<'py>(
         })
         .and_then(|r| r)
     });
+    crate::pycontroller::raise_pending(python_errors.as_ref())?;
     columns(py, result.map_err(parameter_error)?)
 }
 

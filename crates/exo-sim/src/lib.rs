@@ -4,22 +4,27 @@
 //! `delay_samples`; the estimator (if any) turns them into x̂; the controller gives u from x̂
 //! and the reference; the plant — its own [`Exoskeleton`], which may differ from the
 //! controller's model — is integrated over [t, t + dt) under the zero-order hold of u plus the
-//! external disturbance ([`exo_core::plant::step`], RK4 with `substeps`).
+//! external disturbance ([`exo_core::plant::step`], RK4 with `substeps`). Injected faults
+//! ([`Fault`], `SimConfig::faults`) act on the measurement, the actuators and the plant.
 
 use std::collections::VecDeque;
 
 use exo_core::control::{ControlStatus, Diagnostics, EstimatorStatus, JointController, StateEstimator, Trajectory};
+use exo_core::safety::SafetyFlags;
 use exo_core::types::{Mat4, Vec2, Vec4};
 use exo_core::{plant, Exoskeleton, ModelError, ParamError};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
+pub mod batch;
 mod disturbance;
+mod faults;
 mod metrics;
 
 pub use disturbance::Disturbance;
 use disturbance::DisturbanceSource;
+pub use faults::{loaded_params, Fault, FaultKind, Joint, FAULT_NAMES};
 pub use metrics::{Metrics, Tracking, SETTLING_FLOOR, SETTLING_FRACTION};
 
 /// The most samples one run may have (memory for the recorded columns is reserved up front).
@@ -47,6 +52,8 @@ pub struct SimConfig {
     /// Seed of the ChaCha8 streams (0: measurement noise, 1: disturbance noise).
     pub seed: u64,
     pub disturbance: Option<Disturbance>,
+    /// Injected faults (see [`Fault`]); empty: none.
+    pub faults: Vec<Fault>,
 }
 
 impl Default for SimConfig {
@@ -61,6 +68,7 @@ impl Default for SimConfig {
             delay_samples: 0,
             seed: 0,
             disturbance: None,
+            faults: Vec::new(),
         }
     }
 }
@@ -98,6 +106,7 @@ impl SimConfig {
         if self.delay_samples >= self.ticks() {
             return Err(invalid("delay_samples", self.delay_samples as f64, "< the number of samples"));
         }
+        self.faults.iter().try_for_each(Fault::validate)?;
         self.disturbance.as_ref().map_or(Ok(()), Disturbance::validate)
     }
 }
@@ -134,12 +143,21 @@ pub struct SimResult {
     /// ẋ = f(x) + g(x)u + d̃ (g of the plant, at the sample). This is the part of the paper's
     /// d̃ due to external torques; model mismatch and linearization error are not included.
     pub d_tilde: Vec<Vec4>,
-    /// The joint angles handed to the estimator (noisy and delayed).
+    /// The joint angles handed to the estimator (noisy, delayed, after the sensor faults; NaN
+    /// at a dropout).
     pub y: Vec<Vec2>,
     pub diagnostics: Vec<Diagnostics>,
     pub control_status: Vec<ControlStatus>,
-    /// `Ok` throughout when no estimator is used.
+    /// Without an estimator: `Ok`, except `MeasurementRejected` at a dropout (the last
+    /// estimate is held).
     pub estimator_status: Vec<EstimatorStatus>,
+    /// The torque reaching the plant (the controller's, after the injected actuator faults).
+    pub u_plant: Vec<Vec2>,
+    /// The injected faults active at the sample: bits [`FaultKind::bit`], names [`FAULT_NAMES`].
+    pub injected: Vec<u32>,
+    /// The controller's safety flags after its update ([`SafetyFlags::NONE`] without a safety
+    /// layer).
+    pub safety: Vec<SafetyFlags>,
     pub outcome: Outcome,
 }
 
@@ -158,6 +176,9 @@ impl SimResult {
             diagnostics: Vec::with_capacity(n),
             control_status: Vec::with_capacity(n),
             estimator_status: Vec::with_capacity(n),
+            u_plant: Vec::with_capacity(n),
+            injected: Vec::with_capacity(n),
+            safety: Vec::with_capacity(n),
             outcome: Outcome::Completed,
         }
     }
@@ -199,6 +220,12 @@ impl DelayLine {
 /// Runs the closed loop. Without an estimator the controller sees the full state, delayed,
 /// with the angle noise added to θ1 and θ2 (the velocities are not corrupted). The estimator
 /// gets the previous sample's torque with each measurement (zero at the first).
+///
+/// Each sample the controller is told whether the measurement arrived
+/// ([`JointController::measurement`]): a dropout fault removes it, and the estimator gets NaN
+/// angles (it predicts); without an estimator the last estimate is held. The sensor faults
+/// replace the measured angles (also in the state handed over without an estimator), the
+/// actuator faults the torque reaching the plant, a shank load the plant itself.
 pub fn run(
     plant: &Exoskeleton,
     controller: &mut dyn JointController,
@@ -213,6 +240,7 @@ pub fn run(
     noise_rng.set_stream(0);
     let mut disturbances = DisturbanceSource::new(config.disturbance.as_ref(), dt, config.seed);
     let mut delay = DelayLine::new(config.delay_samples);
+    let mut faults = faults::FaultState::new(&config.faults, dt);
 
     let x_hat0 = config.x_hat0.unwrap_or(config.x0);
     if let Some(e) = estimator.as_deref_mut() {
@@ -222,22 +250,31 @@ pub fn run(
 
     let mut x = config.x0;
     let mut u_prev = Vec2::zeros();
+    let mut x_hat_prev = x_hat0;
     for k in 0..n {
         let t = k as f64 * dt;
         let mut draw = || -> f64 { StandardNormal.sample(&mut noise_rng) };
         let noise = Vec4::new(config.noise_std[0] * draw(), 0.0, config.noise_std[1] * draw(), 0.0);
-        let measured = delay.push(x + noise);
-        let y = Vec2::new(measured[0], measured[2]);
+        let mut measured = delay.push(x + noise);
+        let sample = faults.sample(k, t, plant)?;
+        let faulted = faults.measure(k, t, Vec2::new(measured[0], measured[2]));
+        let y = faulted.unwrap_or(Vec2::new(f64::NAN, f64::NAN));
+        measured[0] = y[0];
+        measured[2] = y[1];
+        controller.measurement(faulted.is_some());
         let (x_hat, estimator_status) = match estimator.as_deref_mut() {
             Some(e) => (e.update(&y, &u_prev), e.status()),
+            None if faulted.is_none() => (x_hat_prev, EstimatorStatus::MeasurementRejected),
             None => (measured, EstimatorStatus::Ok),
         };
+        x_hat_prev = x_hat;
         let r = reference.at(t);
         let command = controller.update(&x_hat, &r);
-        let d = disturbances.next(t);
-        let stepped = plant
-            .input_matrix(&x)
-            .and_then(|g| Ok((g * d, plant::step(plant, &x, &command.torque, &d, dt, config.substeps)?)));
+        let u_plant = faults.actuate(k, t, command.torque);
+        let d = disturbances.next(t) + sample.load_torque;
+        let leg = &sample.plant;
+        let stepped =
+            leg.input_matrix(&x).and_then(|g| Ok((g * d, plant::step(leg, &x, &u_plant, &d, dt, config.substeps)?)));
         let (d_tilde, next) = match stepped {
             Ok(v) => v,
             Err(error) => {
@@ -256,6 +293,9 @@ pub fn run(
         out.diagnostics.push(command.diagnostics);
         out.control_status.push(command.status);
         out.estimator_status.push(estimator_status);
+        out.u_plant.push(u_plant);
+        out.injected.push(sample.mask);
+        out.safety.push(controller.safety_flags());
         x = next;
         u_prev = command.torque;
     }
@@ -386,6 +426,55 @@ mod tests {
         let Ok(r) = run(&leg(), &mut bad, None, &Constant(Vec2::zeros()), &config) else { unreachable!() };
         assert!(matches!(r.outcome, Outcome::PlantFailed { .. }), "{:?}", r.outcome);
         assert!(r.t.len() < 10_000 && r.x.iter().all(|x| x.iter().all(|v| v.is_finite())));
+    }
+
+    #[test]
+    fn dropout_is_predicted_through_then_the_watchdog_latches_the_safe_torque() {
+        use exo_core::safety::{Safe, SafeTorque, SafetySettings};
+        let settings =
+            SafetySettings { watchdog_samples: 10, safe_torque: SafeTorque::GravityHold, ..Default::default() };
+        let Ok(mut safe) = Safe::new(pd(), leg(), settings) else { unreachable!() };
+        let q = Vec2::new(0.4, 0.6);
+        let fault = |t_start, t_end| Fault { kind: FaultKind::Dropout, t_start, t_end };
+        let config = SimConfig {
+            duration: 0.5,
+            x0: exo_core::model::join(&q, &Vec2::zeros()),
+            faults: vec![fault(0.1, 0.105), fault(0.2, 0.3)],
+            ..SimConfig::default()
+        };
+        let Ok(r) = run(&leg(), &mut safe, None, &Constant(q), &config) else { unreachable!() };
+        assert_eq!(r.outcome, Outcome::Completed);
+        // The short dropout (5 samples) is bridged: held estimate, no fault.
+        assert!(r.safety[100..105]
+            .iter()
+            .all(|f| f.contains(SafetyFlags::MEASUREMENT_MISSING) && f.faults().is_empty()));
+        assert_eq!((r.injected[99], r.injected[100], r.injected[105]), (0, 1, 0));
+        assert!(r.y[102][0].is_nan() && r.x_hat[102] == r.x_hat[99]);
+        // The long one latches the watchdog at its 11th sample and holds gravity from then on.
+        assert!(r.safety[209].faults().is_empty() && r.safety[210].contains(SafetyFlags::FAULT_WATCHDOG));
+        assert!(r.control_status[210..].iter().all(|s| *s == ControlStatus::Faulted));
+        let g = leg().gravity(&Vec2::new(r.x_hat[209][0], r.x_hat[209][2]));
+        assert!((r.u[400] - g).norm() < 1e-12);
+        assert!(r.x.iter().all(|x| x.iter().all(|v| v.is_finite())));
+    }
+
+    #[test]
+    fn actuator_faults_reach_the_plant_not_the_record_of_the_controller() {
+        let q = Vec2::new(0.4, 0.6);
+        let config = SimConfig {
+            duration: 0.3,
+            x0: exo_core::model::join(&q, &Vec2::zeros()),
+            faults: vec![Fault {
+                kind: FaultKind::MotorLoss { joint: Joint::Knee },
+                t_start: 0.1,
+                t_end: f64::INFINITY,
+            }],
+            ..SimConfig::default()
+        };
+        let r = simulate(&config, &Constant(q));
+        assert!(r.u_plant[150][1] == 0.0 && r.u[150][1] != 0.0 && r.u_plant[150][0] == r.u[150][0]);
+        assert_eq!(r.u_plant[50], r.u[50]);
+        assert_eq!(r.injected[150], FaultKind::MotorLoss { joint: Joint::Knee }.bit());
     }
 
     #[test]

@@ -77,7 +77,12 @@ pub(crate) fn hypot(a: f64, b: f64) -> f64 {
 
 /// `dst = src` on the leading `rows × cols` block.
 #[inline]
-pub(crate) fn copy<const L1: usize, const L2: usize>(rows: usize, cols: usize, src: MatRef<'_, L1>, dst: &mut MatMut<'_, L2>) {
+pub(crate) fn copy<const L1: usize, const L2: usize>(
+    rows: usize,
+    cols: usize,
+    src: MatRef<'_, L1>,
+    dst: &mut MatMut<'_, L2>,
+) {
     for j in 0..cols {
         for i in 0..rows {
             dst[(i, j)] = src[(i, j)];
@@ -87,7 +92,14 @@ pub(crate) fn copy<const L1: usize, const L2: usize>(rows: usize, cols: usize, s
 
 /// `c = a b` with `a` m×k and `b` k×p.
 #[inline]
-pub(crate) fn matmul<const LD: usize>(m: usize, k: usize, p: usize, a: MatRef<'_, LD>, b: MatRef<'_, LD>, c: &mut MatMut<'_, LD>) {
+pub(crate) fn matmul<const LD: usize>(
+    m: usize,
+    k: usize,
+    p: usize,
+    a: MatRef<'_, LD>,
+    b: MatRef<'_, LD>,
+    c: &mut MatMut<'_, LD>,
+) {
     for j in 0..p {
         for i in 0..m {
             c[(i, j)] = 0.0;
@@ -105,7 +117,14 @@ pub(crate) fn matmul<const LD: usize>(m: usize, k: usize, p: usize, a: MatRef<'_
 
 /// `c = aᵀ b` with `a` k×m and `b` k×p.
 #[inline]
-pub(crate) fn matmul_tn<const LD: usize>(m: usize, k: usize, p: usize, a: MatRef<'_, LD>, b: MatRef<'_, LD>, c: &mut MatMut<'_, LD>) {
+pub(crate) fn matmul_tn<const LD: usize>(
+    m: usize,
+    k: usize,
+    p: usize,
+    a: MatRef<'_, LD>,
+    b: MatRef<'_, LD>,
+    c: &mut MatMut<'_, LD>,
+) {
     for j in 0..p {
         for i in 0..m {
             let mut s = 0.0;
@@ -119,7 +138,14 @@ pub(crate) fn matmul_tn<const LD: usize>(m: usize, k: usize, p: usize, a: MatRef
 
 /// `c = a bᵀ` with `a` m×k and `b` p×k.
 #[inline]
-pub(crate) fn matmul_nt<const LD: usize>(m: usize, k: usize, p: usize, a: MatRef<'_, LD>, b: MatRef<'_, LD>, c: &mut MatMut<'_, LD>) {
+pub(crate) fn matmul_nt<const LD: usize>(
+    m: usize,
+    k: usize,
+    p: usize,
+    a: MatRef<'_, LD>,
+    b: MatRef<'_, LD>,
+    c: &mut MatMut<'_, LD>,
+) {
     for j in 0..p {
         for i in 0..m {
             c[(i, j)] = 0.0;
@@ -202,7 +228,12 @@ pub(crate) fn norm_inf<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_, 
 /// Gaussian elimination with partial pivoting on `a` (n×n), applied to the `nrhs` columns of
 /// `b` at the same time (row swaps act on whole rows, so no pivot vector is stored), then back
 /// substitution: on return `b` holds a⁻¹ b. `Err(())` on an exactly zero pivot.
-pub(crate) fn gauss_solve<const LD: usize>(n: usize, a: &mut MatMut<'_, LD>, b: &mut MatMut<'_, LD>, nrhs: usize) -> Result<(), ()> {
+pub(crate) fn gauss_solve<const LD: usize>(
+    n: usize,
+    a: &mut MatMut<'_, LD>,
+    b: &mut MatMut<'_, LD>,
+    nrhs: usize,
+) -> Result<(), ()> {
     for k in 0..n {
         let mut p = k;
         let mut best = a[(k, k)].abs();
@@ -313,7 +344,12 @@ pub(crate) fn solve_small(dim: usize, mut k: [[f64; 4]; 4], mut b: [f64; 4], smi
 /// then the implicit symmetric QR iteration with Wilkinson shifts (Golub & Van Loan, alg. 8.3.3),
 /// eigenvalues only. `d` and `e` (length ≥ n) are workspace; on return `d[..n]` holds the
 /// eigenvalues (unsorted). `Err(())` if the iteration cap (30 n steps) is hit.
-pub(crate) fn symmetric_eigenvalues<const LD: usize>(n: usize, a: &mut MatMut<'_, LD>, d: &mut [f64], e: &mut [f64]) -> Result<(), ()> {
+pub(crate) fn symmetric_eigenvalues<const LD: usize>(
+    n: usize,
+    a: &mut MatMut<'_, LD>,
+    d: &mut [f64],
+    e: &mut [f64],
+) -> Result<(), ()> {
     if n == 0 {
         return Ok(());
     }

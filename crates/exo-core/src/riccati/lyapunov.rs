@@ -77,7 +77,11 @@ pub(crate) fn solve<const LD: usize>(
 }
 
 /// Solves Tᵀ Y + Y T = G in place (G symmetric in, Y symmetric out) for the quasi-triangular T.
-pub(crate) fn solve_quasi_triangular<const LD: usize>(n: usize, t: MatRef<'_, LD>, y: &mut MatMut<'_, LD>) -> Result<(), LyapunovError> {
+pub(crate) fn solve_quasi_triangular<const LD: usize>(
+    n: usize,
+    t: MatRef<'_, LD>,
+    y: &mut MatMut<'_, LD>,
+) -> Result<(), LyapunovError> {
     let mut tnorm = 0.0f64;
     for j in 0..n {
         for i in 0..n.min(j + 2) {
@@ -150,7 +154,12 @@ fn packed(p: usize, q: usize) -> usize {
 }
 
 /// Fᵀ X + X F = C for n ≤ [`KRONECKER_MAX_ORDER`] by the symmetric Kronecker form.
-fn kronecker<const LD: usize>(n: usize, f: MatRef<'_, LD>, c: MatRef<'_, LD>, x: &mut MatMut<'_, LD>) -> Result<(), LyapunovError> {
+fn kronecker<const LD: usize>(
+    n: usize,
+    f: MatRef<'_, LD>,
+    c: MatRef<'_, LD>,
+    x: &mut MatMut<'_, LD>,
+) -> Result<(), LyapunovError> {
     let n = if n == LD { LD.min(KRONECKER_MAX_ORDER) } else { n.min(KRONECKER_MAX_ORDER) };
     let dim = n * (n + 1) / 2;
     // Augmented rows [K | c].

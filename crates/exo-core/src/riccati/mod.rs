@@ -53,6 +53,10 @@
 //! `Dim` code was the alternative, but `Dyn` storage needs `alloc`, so the dynamic path would
 //! have needed a second storage scheme anyway.
 
+// Every acceptance test is written `!(x > limit)` on purpose: a NaN must fail it, and
+// `partial_cmp` chains would hide that.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 mod dense;
 mod gamma;
 mod lyapunov;
@@ -280,7 +284,7 @@ pub struct RiccatiSettings {
 impl Default for RiccatiSettings {
     fn default() -> Self {
         Self {
-            balance: false,
+            balance: true,
             imaginary_axis_tol: 1e-12,
             min_rcond: 1e-13,
             refine: true,

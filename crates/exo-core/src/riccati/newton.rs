@@ -46,7 +46,12 @@ impl<'a, const LD: usize> Equation<'a, LD> {
 /// componentwise magnitude of the terms of the equation, so that the rounding level of
 /// evaluating R is a small multiple of ε whatever the structure of A, S and Q.
 /// `x` and `y` are n×n scratch.
-pub(crate) fn scale<const LD: usize>(eq: &Equation<'_, LD>, p: MatRef<'_, LD>, x: &mut MatMut<'_, LD>, y: &mut MatMut<'_, LD>) -> f64 {
+pub(crate) fn scale<const LD: usize>(
+    eq: &Equation<'_, LD>,
+    p: MatRef<'_, LD>,
+    x: &mut MatMut<'_, LD>,
+    y: &mut MatMut<'_, LD>,
+) -> f64 {
     let n = LD;
     // y = |S||P|.
     for j in 0..n {
@@ -95,7 +100,11 @@ pub(crate) struct ResidualWork<'a, const LD: usize> {
 ///
 /// Uses R = Mᵀ P + P M + Q with M = A − ½ S P (as AᵀP + PA − PSP = (A − ½SP)ᵀP + P(A − ½SP) for
 /// symmetric S and P): two n×n products.
-pub(crate) fn residual_norm<const LD: usize>(eq: &Equation<'_, LD>, p: MatRef<'_, LD>, w: &mut ResidualWork<'_, LD>) -> f64 {
+pub(crate) fn residual_norm<const LD: usize>(
+    eq: &Equation<'_, LD>,
+    p: MatRef<'_, LD>,
+    w: &mut ResidualWork<'_, LD>,
+) -> f64 {
     let n = LD;
     dense::matmul(n, n, n, eq.s, p, &mut w.sp);
     for j in 0..n {
@@ -123,7 +132,13 @@ pub(crate) fn residual_norm<const LD: usize>(eq: &Equation<'_, LD>, p: MatRef<'_
 
 /// The relative residual ‖R(P)‖_F / max([`scale`], MIN_POSITIVE), with R and A − SP left in
 /// `w.res`; `x`, `y` are scratch.
-pub(crate) fn residual<const LD: usize>(eq: &Equation<'_, LD>, p: MatRef<'_, LD>, w: &mut ResidualWork<'_, LD>, x: &mut MatMut<'_, LD>, y: &mut MatMut<'_, LD>) -> f64 {
+pub(crate) fn residual<const LD: usize>(
+    eq: &Equation<'_, LD>,
+    p: MatRef<'_, LD>,
+    w: &mut ResidualWork<'_, LD>,
+    x: &mut MatMut<'_, LD>,
+    y: &mut MatMut<'_, LD>,
+) -> f64 {
     let r = residual_norm(eq, p, w);
     r / scale(eq, p, x, y).max(f64::MIN_POSITIVE)
 }
@@ -144,7 +159,12 @@ pub(crate) struct Counters {
 
 /// One Newton step from P, given `w.res` filled by [`residual`] at P: P ← P + Δ with
 /// (A − SP)ᵀΔ + Δ(A − SP) = −R(P). `Err(())` when the Lyapunov solve fails.
-pub(crate) fn step<const LD: usize>(n: usize, p: &mut MatMut<'_, LD>, w: &mut NewtonWork<'_, LD>, counters: &mut Counters) -> Result<(), ()> {
+pub(crate) fn step<const LD: usize>(
+    n: usize,
+    p: &mut MatMut<'_, LD>,
+    w: &mut NewtonWork<'_, LD>,
+    counters: &mut Counters,
+) -> Result<(), ()> {
     for j in 0..n {
         for i in 0..n {
             w.res.r[(i, j)] = -w.res.r[(i, j)];

@@ -287,7 +287,13 @@ pub(crate) fn hessenberg<const LD: usize>(n: usize, h: &mut MatMut<'_, LD>, mut 
 /// is computed, otherwise only the diagonal blocks (the eigenvalues) are; with `z` the
 /// transformations are accumulated into it (z ← z Q). Adds the number of QR sweeps to
 /// `sweeps`; `Err(())` when an eigenvalue needs more than 30·max(10, n) sweeps.
-pub(crate) fn hqr<const LD: usize>(n: usize, h: &mut MatMut<'_, LD>, mut z: Option<&mut MatMut<'_, LD>>, want_t: bool, sweeps: &mut u32) -> Result<(), ()> {
+pub(crate) fn hqr<const LD: usize>(
+    n: usize,
+    h: &mut MatMut<'_, LD>,
+    mut z: Option<&mut MatMut<'_, LD>>,
+    want_t: bool,
+    sweeps: &mut u32,
+) -> Result<(), ()> {
     const KEXSH: usize = 10;
     const DAT1: f64 = 0.75;
     const DAT2: f64 = -0.4375;
@@ -356,13 +362,16 @@ pub(crate) fn hqr<const LD: usize>(n: usize, h: &mut MatMut<'_, LD>, mut z: Opti
                 i2 = i;
             }
             let (mut h11, mut h12, mut h21, mut h22);
-            if kdefl % (2 * KEXSH) == 0 {
+            // `is_multiple_of` would need Rust 1.87; the workspace MSRV is 1.80.
+            #[allow(clippy::manual_is_multiple_of)]
+            let (exceptional_bottom, exceptional_top) = (kdefl % (2 * KEXSH) == 0, kdefl % KEXSH == 0);
+            if exceptional_bottom {
                 let s = h[(i, i - 1)].abs() + h[(i - 1, i - 2)].abs();
                 h11 = DAT1 * s + h[(i, i)];
                 h12 = DAT2 * s;
                 h21 = s;
                 h22 = h11;
-            } else if kdefl % KEXSH == 0 {
+            } else if exceptional_top {
                 let s = h[(l + 1, l)].abs() + h[(l + 2, l + 1)].abs();
                 h11 = DAT1 * s + h[(l, l)];
                 h12 = DAT2 * s;
@@ -588,11 +597,15 @@ fn reflect_right<const LD: usize>(t: &mut MatMut<'_, LD>, v: &[f64; 3], tau: f64
 
 /// The same two operations on the local 4×4 array (row-major).
 fn local_left(d: &mut [[f64; 4]; 4], v: &[f64; 3], tau: f64, r0: usize, ncols: usize) {
-    for j in 0..ncols {
-        let s = tau * (v[0] * d[r0][j] + v[1] * d[r0 + 1][j] + v[2] * d[r0 + 2][j]);
-        d[r0][j] -= s * v[0];
-        d[r0 + 1][j] -= s * v[1];
-        d[r0 + 2][j] -= s * v[2];
+    let [a, b, c] = match &mut d[r0..r0 + 3] {
+        [a, b, c] => [a, b, c],
+        _ => return,
+    };
+    for ((x, y), z) in a.iter_mut().zip(b.iter_mut()).zip(c.iter_mut()).take(ncols) {
+        let s = tau * (v[0] * *x + v[1] * *y + v[2] * *z);
+        *x -= s * v[0];
+        *y -= s * v[1];
+        *z -= s * v[2];
     }
 }
 
@@ -623,7 +636,14 @@ fn standardize<const LD: usize>(n: usize, t: &mut MatMut<'_, LD>, z: &mut MatMut
 /// Swaps the adjacent diagonal blocks T11 (n1×n1 at j1) and T22 (n2×n2 at j1+n1) of the
 /// quasi-triangular `t` by an orthogonal similarity, accumulated into `z` (LAPACK dlaexc).
 /// `Err(())` if the swap is rejected by the stability test (t and z are then unchanged).
-pub(crate) fn swap_blocks<const LD: usize>(n: usize, t: &mut MatMut<'_, LD>, z: &mut MatMut<'_, LD>, j1: usize, n1: usize, n2: usize) -> Result<(), ()> {
+pub(crate) fn swap_blocks<const LD: usize>(
+    n: usize,
+    t: &mut MatMut<'_, LD>,
+    z: &mut MatMut<'_, LD>,
+    j1: usize,
+    n1: usize,
+    n2: usize,
+) -> Result<(), ()> {
     if n1 == 0 || n2 == 0 || j1 + n1 >= n {
         return Ok(());
     }
@@ -634,7 +654,13 @@ pub(crate) fn swap_blocks<const LD: usize>(n: usize, t: &mut MatMut<'_, LD>, z: 
         let f = t[(j1, j2)];
         let g = t22 - t11;
         let r = hypot(f, g);
-        let (cs, sn) = if g == 0.0 { (1.0, 0.0) } else if f == 0.0 { (0.0, 1.0) } else { (f / r, g / r) };
+        let (cs, sn) = if g == 0.0 {
+            (1.0, 0.0)
+        } else if f == 0.0 {
+            (0.0, 1.0)
+        } else {
+            (f / r, g / r)
+        };
         if j3 < n {
             rot_rows(t, j1, j2, j3, n, cs, sn);
         }
@@ -743,7 +769,13 @@ fn block_size<const LD: usize>(n: usize, t: MatRef<'_, LD>, k: usize) -> usize {
 
 /// Moves the block starting at row `ifst` up to start at row `ilst` < `ifst` (LAPACK dtrexc,
 /// the upward case). Every block in between is swapped past it; `Err(())` on a rejected swap.
-pub(crate) fn move_block_up<const LD: usize>(n: usize, t: &mut MatMut<'_, LD>, z: &mut MatMut<'_, LD>, ifst: usize, ilst: usize) -> Result<(), ()> {
+pub(crate) fn move_block_up<const LD: usize>(
+    n: usize,
+    t: &mut MatMut<'_, LD>,
+    z: &mut MatMut<'_, LD>,
+    ifst: usize,
+    ilst: usize,
+) -> Result<(), ()> {
     let mut nbf = block_size(n, t.rb(), ifst);
     let mut here = ifst;
     while here > ilst {
@@ -780,7 +812,11 @@ pub(crate) fn move_block_up<const LD: usize>(n: usize, t: &mut MatMut<'_, LD>, z
 /// Reorders the real Schur form so that the eigenvalues with Re λ < 0 come first (LAPACK
 /// dtrsen's reordering loop with `select` = "diagonal entry < 0"). Returns the number of
 /// swapped-in eigenvalues; `Err(())` on a rejected swap.
-pub(crate) fn reorder_stable<const LD: usize>(n: usize, t: &mut MatMut<'_, LD>, z: &mut MatMut<'_, LD>) -> Result<usize, ()> {
+pub(crate) fn reorder_stable<const LD: usize>(
+    n: usize,
+    t: &mut MatMut<'_, LD>,
+    z: &mut MatMut<'_, LD>,
+) -> Result<usize, ()> {
     let mut ks = 0usize;
     let mut k = 0usize;
     while k < n {
@@ -802,7 +838,13 @@ pub(crate) fn reorder_stable<const LD: usize>(n: usize, t: &mut MatMut<'_, LD>, 
 /// D_s = diag(E, E⁻¹). Writes e into `e[..m]`; `dx`, `dl` (length ≥ m) hold d's two halves.
 /// The caller applies D_s⁻¹ H D_s by scaling the data: A' = E⁻¹AE, S' = E⁻¹SE⁻¹, Q' = EQE,
 /// whose solution is P' = EPE.
-pub(crate) fn balance_symplectic<const LD: usize>(m: usize, h: MatRef<'_, LD>, dx: &mut [f64], dl: &mut [f64], e: &mut [f64]) {
+pub(crate) fn balance_symplectic<const LD: usize>(
+    m: usize,
+    h: MatRef<'_, LD>,
+    dx: &mut [f64],
+    dl: &mut [f64],
+    e: &mut [f64],
+) {
     const FACTOR: f64 = 0.95;
     let nn = 2 * m;
     for v in dx.iter_mut().chain(dl.iter_mut()) {

@@ -77,7 +77,12 @@ pub(crate) fn solve<const NS: usize, const MS: usize>(
 }
 
 /// max Re λ(F) of the n×n `f`, by the eigenvalue-only QR iteration in `t`.
-fn max_real_eigenvalue<const NS: usize>(n: usize, f: MatRef<'_, NS>, t: &mut MatMut<'_, NS>, counters: &mut Counters) -> Result<f64, RiccatiError> {
+fn max_real_eigenvalue<const NS: usize>(
+    n: usize,
+    f: MatRef<'_, NS>,
+    t: &mut MatMut<'_, NS>,
+    counters: &mut Counters,
+) -> Result<f64, RiccatiError> {
     dense::copy(n, n, f, t);
     schur::hessenberg(n, t, None);
     schur::hqr(n, t, None, false, &mut counters.sweeps)
@@ -90,9 +95,16 @@ fn max_real_eigenvalue<const NS: usize>(n: usize, f: MatRef<'_, NS>, t: &mut Mat
 }
 
 /// (λ_min, λ_max) of the symmetric `p`.
-fn eigen_range<const NS: usize>(n: usize, p: MatRef<'_, NS>, t: &mut MatMut<'_, NS>, d: &mut [f64], e: &mut [f64]) -> Result<(f64, f64), RiccatiError> {
+fn eigen_range<const NS: usize>(
+    n: usize,
+    p: MatRef<'_, NS>,
+    t: &mut MatMut<'_, NS>,
+    d: &mut [f64],
+    e: &mut [f64],
+) -> Result<(f64, f64), RiccatiError> {
     dense::copy(n, n, p, t);
-    dense::symmetric_eigenvalues(n, t, d, e).map_err(|()| RiccatiError::NoConvergence { stage: Stage::SymmetricEigen })?;
+    dense::symmetric_eigenvalues(n, t, d, e)
+        .map_err(|()| RiccatiError::NoConvergence { stage: Stage::SymmetricEigen })?;
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in d.iter().take(n) {
         lo = lo.min(*v);
@@ -149,7 +161,12 @@ fn cholesky_certificate<const NS: usize>(n: usize, p: MatRef<'_, NS>, l: &mut Ma
 /// F Hurwitz by the Routh–Hurwitz criterion on det(sI − F) = sⁿ + a1 sⁿ⁻¹ + … + an (n ≤ 4),
 /// the coefficients by Faddeev–LeVerrier. Each Hurwitz determinant must be positive with a
 /// margin of 1e-10 relative to the magnitude of its terms; n > 4 is inconclusive.
-fn routh_hurwitz_certificate<const NS: usize>(n: usize, f: MatRef<'_, NS>, m: &mut MatMut<'_, NS>, t: &mut MatMut<'_, NS>) -> Verdict {
+fn routh_hurwitz_certificate<const NS: usize>(
+    n: usize,
+    f: MatRef<'_, NS>,
+    m: &mut MatMut<'_, NS>,
+    t: &mut MatMut<'_, NS>,
+) -> Verdict {
     if n > 4 {
         return Verdict::Inconclusive;
     }
@@ -163,17 +180,17 @@ fn routh_hurwitz_certificate<const NS: usize>(n: usize, f: MatRef<'_, NS>, m: &m
         }
     }
     let norm_f = libm::sqrt(norm_f);
-    for k in 1..=n {
+    for (k, ak) in a.iter_mut().enumerate().take(n + 1).skip(1) {
         // t = F M.
         dense::matmul(n, n, n, f, m.rb(), t);
         let mut tr = 0.0;
         for i in 0..n {
             tr += t[(i, i)];
         }
-        a[k] = -tr / k as f64;
+        *ak = -tr / k as f64;
         for j in 0..n {
             for i in 0..n {
-                m[(i, j)] = t[(i, j)] + if i == j { a[k] } else { 0.0 };
+                m[(i, j)] = t[(i, j)] + if i == j { *ak } else { 0.0 };
             }
         }
     }
@@ -393,7 +410,10 @@ fn cold<const NS: usize, const MS: usize>(
         }
         rcond = 1.0 / (norm_u11 * norm_inv);
         if !(rcond >= settings.min_rcond) {
-            return Err(RiccatiError::IllConditioned { rcond: if rcond.is_finite() { rcond } else { 0.0 }, residual: f64::NAN });
+            return Err(RiccatiError::IllConditioned {
+                rcond: if rcond.is_finite() { rcond } else { 0.0 },
+                residual: f64::NAN,
+            });
         }
         // P = E⁻¹ P' E⁻¹ with P' = (rhs[:, :n])ᵀ.
         for j in 0..n {

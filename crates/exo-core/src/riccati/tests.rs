@@ -248,7 +248,13 @@ fn lyapunov_case<const M: usize>(rng: &mut Lcg, trial: usize) {
             u: MatMut::new(&mut u.data.0),
             w: MatMut::new(&mut w.data.0),
         };
-        ok(lyapunov::solve(M, MatRef::new(&f.data.0), MatRef::new(&c.data.0), &mut MatMut::new(&mut x.data.0), &mut work))
+        ok(lyapunov::solve(
+            M,
+            MatRef::new(&f.data.0),
+            MatRef::new(&c.data.0),
+            &mut MatMut::new(&mut x.data.0),
+            &mut work,
+        ))
     };
     let res = (f.transpose() * x + x * f - c).norm() / (2.0 * f.norm() * x.norm() + c.norm());
     assert!(res < 1e-15 * M as f64, "Lyapunov residual {res:e} at n = {M}");
@@ -276,7 +282,8 @@ fn lyapunov_solver_residual() {
         u: MatMut::new(&mut u.data.0),
         w: MatMut::new(&mut w.data.0),
     };
-    let r = lyapunov::solve(2, MatRef::new(&f.data.0), MatRef::new(&c.data.0), &mut MatMut::new(&mut x.data.0), &mut work);
+    let r =
+        lyapunov::solve(2, MatRef::new(&f.data.0), MatRef::new(&c.data.0), &mut MatMut::new(&mut x.data.0), &mut work);
     assert_eq!(r, Err(lyapunov::LyapunovError::Singular));
 }
 

@@ -1,0 +1,260 @@
+//! The contract the `riccati` fuzz target checks, as a library so that the libFuzzer target and
+//! the plain random-bytes driver (`src/bin/random.rs`) run the same code.
+//!
+//! The bytes decode into an order n ∈ {1, …, 6}, solver settings, A, Q, S (built from B, r, ρ,
+//! L as the H∞ weight, or given directly, or BBᵀ), an optional warm start, and a choice of
+//! entry. Values are mostly "reasonable" (a 16-bit mantissa times 2^±20) with NaN, ±∞, ±0,
+//! 1e±300, subnormals and raw bit patterns mixed in. For every input, every entry must return
+//! (no panic), and:
+//!
+//! - invalid settings → `InvalidArgument`, whatever the data;
+//! - a NaN/±∞ in A, S or Q (or B, L, r, ρ) → `NonFiniteInput`; `NonFiniteInput` only then;
+//! - r ≤ 0 or ρ ≤ 0 (finite) → `InvalidArgument`;
+//! - `Ok(P)` ⇒ P finite and symmetric, the reported residual ≤ `max_residual`, the residual
+//!   recomputed here ≤ 2·`max_residual`, A − SP Hurwitz (checked with nalgebra's own Schur),
+//!   P ≻ 0 when required (nalgebra's symmetric eigenvalues);
+//! - the fixed-size entry (`solve`, `solve_warm`) and the dynamic one (`solve_dyn`) give the
+//!   same result to the bit (they run the same engine);
+//! - `rho_min`: Ok ⇒ the H∞ equation is solvable at the returned ρ.
+
+use exo_core::riccati::{
+    self, hinf_weight, rho_min, solve, solve_dyn, solve_warm, RhoSearch, RiccatiError, RiccatiSettings,
+};
+use nalgebra::{SMatrix, SymmetricEigen};
+
+/// A cursor over the fuzz input; reads past the end give zeros.
+pub struct Bytes<'a> {
+    data: &'a [u8],
+    pos: usize,
+}
+
+impl<'a> Bytes<'a> {
+    pub fn new(data: &'a [u8]) -> Self {
+        Self { data, pos: 0 }
+    }
+
+    pub fn byte(&mut self) -> u8 {
+        let b = self.data.get(self.pos).copied().unwrap_or(0);
+        self.pos += 1;
+        b
+    }
+
+    /// One value: mostly m·2^e with a 16-bit m and e in −20..20, sometimes a special.
+    pub fn value(&mut self) -> f64 {
+        let tag = self.byte();
+        match tag {
+            0..=239 => {
+                let m = i16::from_le_bytes([self.byte(), self.byte()]);
+                f64::from(m) / 32768.0 * 2f64.powi(i32::from(tag % 41) - 20)
+            }
+            240 => f64::NAN,
+            241 => f64::INFINITY,
+            242 => f64::NEG_INFINITY,
+            243 => 0.0,
+            244 => -0.0,
+            245 => 1e300,
+            246 => -1e300,
+            247 => 1e-300,
+            248 => f64::MIN_POSITIVE / 8.0,
+            249 => f64::MAX,
+            250 => 1.0,
+            251 => -1.0,
+            _ => {
+                let mut raw = [0u8; 8];
+                for b in &mut raw {
+                    *b = self.byte();
+                }
+                f64::from_le_bytes(raw)
+            }
+        }
+    }
+
+    pub fn matrix<const R: usize, const C: usize>(&mut self) -> SMatrix<f64, R, C> {
+        SMatrix::from_fn(|_, _| self.value())
+    }
+
+    /// A symmetric matrix from its lower triangle.
+    pub fn symmetric<const N: usize>(&mut self) -> SMatrix<f64, N, N> {
+        let mut m = SMatrix::<f64, N, N>::zeros();
+        for j in 0..N {
+            for i in j..N {
+                let v = self.value();
+                m[(i, j)] = v;
+                m[(j, i)] = v;
+            }
+        }
+        m
+    }
+}
+
+fn finite<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> bool {
+    m.iter().all(|v| v.is_finite())
+}
+
+/// The solver settings chosen by one byte; `None` for a deliberately invalid one.
+fn settings(tag: u8) -> (RiccatiSettings, bool) {
+    let d = RiccatiSettings::default();
+    match tag % 8 {
+        0 => (d, true),
+        1 => (RiccatiSettings { spectra: false, ..d }, true),
+        2 => (RiccatiSettings::care(), true),
+        3 => (RiccatiSettings { balance: true, ..d }, true),
+        4 => (RiccatiSettings { spectra: false, ..RiccatiSettings::care() }, true),
+        5 => (RiccatiSettings { refine: false, max_newton_steps: 0, ..d }, true),
+        6 => (RiccatiSettings { warm_tol: 1.5, ..d }, false),
+        _ => (RiccatiSettings { max_residual: -1.0, ..d }, false),
+    }
+}
+
+/// ‖AᵀP + PA + Q − PSP‖_F / max(‖ |Q| + |Aᵀ||P| + |P||A| + |P||S||P| ‖_F, MIN_POSITIVE).
+pub fn relative_residual<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    s: &SMatrix<f64, N, N>,
+    q: &SMatrix<f64, N, N>,
+    p: &SMatrix<f64, N, N>,
+) -> f64 {
+    let r = a.transpose() * p + p * a + q - p * s * p;
+    let (aa, pa, sa) = (a.abs(), p.abs(), s.abs());
+    let scale = q.abs() + aa.transpose() * pa + pa * aa + pa * sa * pa;
+    r.norm() / scale.norm().max(f64::MIN_POSITIVE)
+}
+
+/// The checks on one `Ok(P)`.
+fn check_solution<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    s: &SMatrix<f64, N, N>,
+    q: &SMatrix<f64, N, N>,
+    p: &SMatrix<f64, N, N>,
+    report: &riccati::RiccatiReport,
+    settings: &RiccatiSettings,
+) {
+    assert!(finite(p), "Ok with a non-finite P: {p:?}");
+    let pmax = p.abs().max();
+    assert!((p - p.transpose()).abs().max() <= 1e-12 * pmax, "P not symmetric: {p:?}");
+    assert!(report.residual <= settings.max_residual, "reported residual {} > max", report.residual);
+    let residual = relative_residual(a, s, q, p);
+    if residual.is_finite() {
+        assert!(residual <= 2.0 * settings.max_residual + 1e-13, "recomputed residual {residual:e} (report {:e})", report.residual);
+    }
+    let f = a - s * p;
+    if finite(&f) {
+        if let Some(schur) = nalgebra::Schur::try_new(f, f64::EPSILON, 100_000) {
+            let worst = schur.complex_eigenvalues().iter().fold(f64::NEG_INFINITY, |m, z| m.max(z.re));
+            let norm = f.norm();
+            assert!(worst <= 1e-9 * norm, "A - SP not Hurwitz: max Re = {worst:e} (norm {norm:e})");
+        }
+    }
+    if settings.require_positive_definite {
+        let eig = SymmetricEigen::new((p + p.transpose()) * 0.5).eigenvalues;
+        let (lo, hi) = eig.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(*v), hi.max(v.abs())));
+        assert!(lo >= -1e-12 * hi, "P not positive definite: eigenvalues {eig:?}");
+    }
+}
+
+/// Runs every entry on the data of order N and checks the contract.
+fn run<const N: usize>(bytes: &mut Bytes<'_>) {
+    let (settings, valid) = settings(bytes.byte());
+    let shape = bytes.byte();
+    let a: SMatrix<f64, N, N> = bytes.matrix();
+    let q: SMatrix<f64, N, N> = if shape & 1 == 0 {
+        let c: SMatrix<f64, N, N> = bytes.matrix();
+        c.transpose() * c
+    } else {
+        bytes.symmetric()
+    };
+    // S: the H∞ weight of (B, r, ρ, L), a given symmetric matrix, or BBᵀ.
+    let b: SMatrix<f64, N, 2> = bytes.matrix();
+    let (r, rho) = (bytes.value(), bytes.value());
+    let l = SMatrix::<f64, N, N>::identity() * bytes.value();
+    let hinf = (shape >> 1) % 3 == 0;
+    let s: SMatrix<f64, N, N> = match (shape >> 1) % 3 {
+        0 => match hinf_weight(&b, r, rho, &l) {
+            Ok(s) => s,
+            Err(e) => {
+                let inputs_finite = finite(&b) && finite(&l) && r.is_finite() && rho.is_finite();
+                match e {
+                    RiccatiError::NonFiniteInput => assert!(!inputs_finite, "NonFiniteInput from finite B, r, rho, L"),
+                    RiccatiError::InvalidArgument { .. } => {
+                        assert!(inputs_finite && (r <= 0.0 || rho <= 0.0), "InvalidArgument {e:?} for r = {r}, rho = {rho}")
+                    }
+                    other => panic!("hinf_weight returned {other:?}"),
+                }
+                return;
+            }
+        },
+        1 => bytes.symmetric(),
+        _ => b * b.transpose(),
+    };
+    let warm: Option<SMatrix<f64, N, N>> = match bytes.byte() % 3 {
+        0 => None,
+        1 => Some(bytes.symmetric()),
+        _ => solve(&a, &s, &q, &settings).ok().map(|sol| sol.p),
+    };
+    let data_finite = finite(&a) && finite(&s) && finite(&q);
+
+    let fixed = match &warm {
+        None => solve(&a, &s, &q, &settings),
+        Some(p0) => solve_warm(&a, &s, &q, p0, &settings),
+    };
+    // The dynamic entry on the same data must agree to the bit.
+    let mut p_dyn = [0.0f64; 36];
+    let warm_slice = warm.as_ref().map(|w| w.as_slice().to_vec());
+    let dynamic = solve_dyn(N, a.as_slice(), s.as_slice(), q.as_slice(), warm_slice.as_deref(), &mut p_dyn, &settings);
+    match (&fixed, &dynamic) {
+        (Ok(sol), Ok(report)) => {
+            assert_eq!(format!("{:?}", sol.report), format!("{report:?}"), "fixed and dynamic reports differ");
+            for (x, y) in sol.p.as_slice().iter().zip(&p_dyn[..N * N]) {
+                assert_eq!(x.to_bits(), y.to_bits(), "fixed and dynamic P differ");
+            }
+        }
+        (Err(e1), Err(e2)) => assert_eq!(format!("{e1:?}"), format!("{e2:?}"), "fixed and dynamic errors differ"),
+        (x, y) => panic!("fixed {x:?} but dynamic {y:?}"),
+    }
+
+    match fixed {
+        Ok(sol) => {
+            assert!(valid && data_finite, "Ok for invalid settings or non-finite data");
+            check_solution(&a, &s, &q, &sol.p, &sol.report, &settings);
+        }
+        Err(RiccatiError::InvalidArgument { what }) => assert!(!valid, "InvalidArgument ({what}) for valid settings"),
+        Err(RiccatiError::NonFiniteInput) => {
+            assert!(valid && !data_finite, "NonFiniteInput for finite data (or before the settings check)")
+        }
+        Err(e) => assert!(valid && data_finite, "{e:?} for invalid settings or non-finite data"),
+    }
+    if !valid {
+        return;
+    }
+    // The H∞ entry: same as hinf_weight + solve; r, ρ checked first.
+    if hinf {
+        let direct = riccati::solve_hinf(&a, &b, &q, r, rho, &l, warm.as_ref(), &settings);
+        assert_eq!(format!("{direct:?}"), format!("{fixed:?}"), "solve_hinf differs from hinf_weight + solve");
+        // ρ_min on a tenth of the inputs (a bisection: tens of solves).
+        if bytes.byte() < 26 {
+            let search = RhoSearch { max_expansions: 24, max_bisections: 30, ..RhoSearch::default() };
+            match rho_min(&a, &b, &q, r, &l, &settings, &search) {
+                Ok(found) => {
+                    assert!(found.rho > 0.0 && found.rho.is_finite() && found.lower < found.upper, "{found:?}");
+                    let at = riccati::solve_hinf(&a, &b, &q, r, found.rho, &l, None, &settings);
+                    assert!(at.is_ok(), "rho_min returned {found:?} but the solve there gives {at:?}");
+                }
+                Err(RiccatiError::NonFiniteInput) => assert!(!data_finite || !finite(&b) || !finite(&l)),
+                Err(RiccatiError::InvalidArgument { what }) => assert!(!(r > 0.0), "InvalidArgument {what} for r = {r}"),
+                Err(_) => {}
+            }
+        }
+    }
+}
+
+/// One fuzz input: must not panic (a panic is the failure libFuzzer reports).
+pub fn check(data: &[u8]) {
+    let mut bytes = Bytes::new(data);
+    match bytes.byte() % 6 {
+        0 => run::<1>(&mut bytes),
+        1 => run::<2>(&mut bytes),
+        2 => run::<3>(&mut bytes),
+        3 => run::<4>(&mut bytes),
+        4 => run::<5>(&mut bytes),
+        _ => run::<6>(&mut bytes),
+    }
+}
