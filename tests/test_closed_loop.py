@@ -271,13 +271,14 @@ def test_filter_replay_of_a_noisy_rust_run() -> None:
     np_f.reset(x_hat0)
     u_prev = np.zeros(2)
     worst_x = worst_p = 0.0
+    stepped = np.empty_like(rust.x_hat)
     for k in range(len(rust)):
-        xr = rust_f.step(rust.y[k], u_prev)
+        stepped[k] = xr = rust_f.step(rust.y[k], u_prev)
         xn = np_f.step(rust.y[k], u_prev)
-        np.testing.assert_array_equal(xr, rust.x_hat[k])  # the simulator's filter, bit for bit
         worst_x = max(worst_x, float(np.max(np.abs(xr - xn))))
         worst_p = max(worst_p, float(np.max(np.abs(rust_f.P - np_f.P)) / np.max(np.abs(np_f.P))))
         u_prev = rust.u[k]
+    np.testing.assert_array_equal(stepped, rust.x_hat)  # the simulator's filter, bit for bit
     print(f"\nfilter replay: max |Δx̂| {worst_x:.2e}, max |ΔP|/|P| {worst_p:.2e}")
     assert worst_x <= 1e-11, worst_x
     assert worst_p <= 1e-11, worst_p
@@ -342,7 +343,7 @@ def test_controller_step_by_step() -> None:
             ur = rust_c.update(estimates[k], q, dq, ddq)
             un = np_c.update(estimates[k], q, dq, ddq)
             if label == "closed-loop replay":
-                np.testing.assert_array_equal(ur, run.u[k])
+                assert np.array_equal(ur, run.u[k]), (k, ur, run.u[k])
             residual = rust_c.report["residual"]
             feedback = float(np.max(np.abs(np_c.K @ (estimates[k] - run.x_ref[k]))))
             du = float(np.max(np.abs(ur - un)))

@@ -146,14 +146,15 @@ def analyse(name: str) -> Analysis:
     A = np.empty((n, 4, 4))
     B = np.empty((n, 4, 2))
     tau_d = np.zeros((n, 2))
+    u = np.zeros((n, 2))
     u_prev = np.zeros(2)
     for k in range(n):
         A[k], B[k] = LEG.jacobians(res.x_hat[k], u_prev)
-        u_prev = ctrl.update(res.x_hat[k], q[k], dq[k], ddq[k])
-        np.testing.assert_array_equal(u_prev, res.u[k])
+        u[k] = u_prev = ctrl.update(res.x_hat[k], q[k], dq[k], ddq[k])
         P[k] = ctrl.P
         if spec.mode == "feedforward":
             tau_d[k] = LEG.inverse_dynamics(q[k], dq[k], ddq[k])
+    np.testing.assert_array_equal(u, res.u)
     e = res.x - res.x_ref
     e_hat = res.x_hat - res.x_ref
     np.testing.assert_allclose(res.V, 0.5 * np.einsum("ki,kij,kj->k", e_hat, P, e_hat), rtol=1e-12, atol=1e-300)

@@ -60,7 +60,7 @@ class SimResult:
 
     Faults and safety: ``u_plant`` (N, 2) the torque reaching the plant (``u`` after the injected
     actuator faults); ``faults`` (N,) the injected faults active at each sample, bit i =
-    :data:`FAULT_NAMES`\[i] (see :meth:`fault_active`); ``safety`` (N,) the controller's safety
+    :data:`FAULT_NAMES` [i] (see :meth:`fault_active`); ``safety`` (N,) the controller's safety
     flags after its update (bits :data:`SAFETY_FLAG_BITS`, names :data:`SAFETY_FLAG_NAMES`; 0
     without a :class:`~exohinf.SafeController`; see :meth:`flag`). ``y`` is NaN at a dropout.
     """
