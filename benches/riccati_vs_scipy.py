@@ -80,10 +80,10 @@ def main(argv=None) -> int:
     parser.add_argument("--problems", type=int, default=50)
     parser.add_argument("--repeat", type=int, default=7)
     args = parser.parse_args(argv)
-    pinned = single_thread_blas()
-
     import control
     import slycot
+
+    pinned = single_thread_blas()  # after every import that loads a BLAS
 
     Q = np.diag([100.0, 1.0, 100.0, 1.0])
     r, rho = 0.01, 5.0

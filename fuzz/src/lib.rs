@@ -20,7 +20,7 @@
 use exo_core::riccati::{
     self, hinf_weight, rho_min, solve, solve_dyn, solve_warm, RhoSearch, RiccatiError, RiccatiSettings,
 };
-use nalgebra::{SMatrix, SymmetricEigen};
+use nalgebra::{DMatrix, SMatrix, SymmetricEigen};
 
 /// A cursor over the fuzz input; reads past the end give zeros.
 pub struct Bytes<'a> {
@@ -138,14 +138,16 @@ fn check_solution<const N: usize>(
     }
     let f = a - s * p;
     if finite(&f) {
-        if let Some(schur) = nalgebra::Schur::try_new(f, f64::EPSILON, 100_000) {
+        let f = DMatrix::from_column_slice(N, N, f.as_slice());
+        if let Some(schur) = nalgebra::Schur::try_new(f.clone(), f64::EPSILON, 100_000) {
             let worst = schur.complex_eigenvalues().iter().fold(f64::NEG_INFINITY, |m, z| m.max(z.re));
             let norm = f.norm();
             assert!(worst <= 1e-9 * norm, "A - SP not Hurwitz: max Re = {worst:e} (norm {norm:e})");
         }
     }
     if settings.require_positive_definite {
-        let eig = SymmetricEigen::new((p + p.transpose()) * 0.5).eigenvalues;
+        let sym = (p + p.transpose()) * 0.5;
+        let eig = SymmetricEigen::new(DMatrix::from_column_slice(N, N, sym.as_slice())).eigenvalues;
         let (lo, hi) = eig.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(*v), hi.max(v.abs())));
         assert!(lo >= -1e-12 * hi, "P not positive definite: eigenvalues {eig:?}");
     }
@@ -175,9 +177,16 @@ fn run<const N: usize>(bytes: &mut Bytes<'_>) {
                 match e {
                     RiccatiError::NonFiniteInput => assert!(!inputs_finite, "NonFiniteInput from finite B, r, rho, L"),
                     RiccatiError::InvalidArgument { .. } => {
-                        assert!(inputs_finite && (r <= 0.0 || rho <= 0.0), "InvalidArgument {e:?} for r = {r}, rho = {rho}")
+                        assert!(
+                            r.is_finite() && rho.is_finite() && (r <= 0.0 || rho <= 0.0),
+                            "InvalidArgument {e:?} for r = {r}, rho = {rho}"
+                        )
                     }
                     other => panic!("hinf_weight returned {other:?}"),
+                }
+                let direct = riccati::solve_hinf(&a, &b, &q, r, rho, &l, None, &settings);
+                if valid {
+                    assert_eq!(direct.err(), Some(e), "solve_hinf and hinf_weight disagree");
                 }
                 return;
             }
@@ -238,7 +247,11 @@ fn run<const N: usize>(bytes: &mut Bytes<'_>) {
                     let at = riccati::solve_hinf(&a, &b, &q, r, found.rho, &l, None, &settings);
                     assert!(at.is_ok(), "rho_min returned {found:?} but the solve there gives {at:?}");
                 }
-                Err(RiccatiError::NonFiniteInput) => assert!(!data_finite || !finite(&b) || !finite(&l)),
+                Err(RiccatiError::NonFiniteInput) => {
+                    // Legitimate when S overflows at the smallest ρ the search may try.
+                    let smallest = hinf_weight(&b, r, 2f64.powi(-(search.max_expansions as i32)), &l);
+                    assert!(!data_finite || !smallest.is_ok_and(|s| finite(&s)), "rho_min: NonFiniteInput for finite data");
+                }
                 Err(RiccatiError::InvalidArgument { what }) => assert!(!(r > 0.0), "InvalidArgument {what} for r = {r}"),
                 Err(_) => {}
             }

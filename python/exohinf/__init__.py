@@ -35,7 +35,9 @@ from exohinf._exohinf import (
     SlidingModeController,
 )
 from exohinf._exohinf import Fault, SafeController, SafetySettings
+from exohinf._exohinf import LqrController, PythonController, plant_step
 from exohinf.sim import SimResult, simulate
+from exohinf.batch import BatchResult, Job, map_on_dask, simulate_batch
 
 __all__ = [
     "ExoParams",
@@ -56,6 +58,13 @@ __all__ = [
     "Reference",
     "SimResult",
     "simulate",
+    "LqrController",
+    "PythonController",
+    "plant_step",
+    "BatchResult",
+    "Job",
+    "map_on_dask",
+    "simulate_batch",
     "Fault",
     "SafeController",
     "SafetySettings",

@@ -1,4 +1,4 @@
-"""The ``exohinf`` command line: ``reproduce``, ``simulate``, ``loop``."""
+"""The ``exohinf`` command line: ``reproduce``, ``simulate``, ``loop``, ``compare``."""
 
 from __future__ import annotations
 
@@ -56,6 +56,23 @@ def _loop(args: argparse.Namespace) -> int:
     return 0
 
 
+def _compare(args: argparse.Namespace) -> int:
+    from exohinf.compare import Settings, compare
+
+    settings = Settings(
+        quick=args.quick,
+        seed=args.seed,
+        plants=args.plants,
+        nmpc=not args.no_nmpc,
+        threads=args.threads,
+        progress=not args.quiet,
+    )
+    argv = ["exohinf", *sys.argv[1:]] if sys.argv[1:2] == ["compare"] else ["exohinf", "compare", "--out", args.out]
+    path = compare(Path(args.out), settings, retune=args.retune, argv=argv)
+    print(f"report written to {path} (with runs.csv, summary.csv and the plots in {path.parent})")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     from exohinf import scenarios
 
@@ -85,6 +102,17 @@ def main(argv: list[str] | None = None) -> int:
     loop.add_argument("--spin-us", type=int, default=50, help="busy-wait before each deadline [µs]")
     loop.add_argument("--json", help="write the JSON report to this file")
     loop.set_defaults(func=_loop)
+
+    cmp = sub.add_parser("compare", help="compare ours with the baselines (PD, computed torque, SMC, LQR, NMPC) and write a report")
+    cmp.add_argument("--out", default="out/compare", help="output directory (default: out/compare)")
+    cmp.add_argument("--quick", action="store_true", help="two scenarios and a handful of plants (the CI check)")
+    cmp.add_argument("--retune", action="store_true", help="tune every controller first and save tunings.json")
+    cmp.add_argument("--seed", type=int, default=2026, help="base seed of the plants and the noise (default 2026)")
+    cmp.add_argument("--plants", type=int, default=None, help="plants per Monte Carlo condition (default 500, quick 6)")
+    cmp.add_argument("--threads", type=int, default=None, help="worker threads (default: one per CPU)")
+    cmp.add_argument("--no-nmpc", action="store_true", help="leave out the CasADi NMPC")
+    cmp.add_argument("--quiet", action="store_true", help="no progress bars")
+    cmp.set_defaults(func=_compare)
 
     args = parser.parse_args(argv)
     return int(args.func(args))

@@ -287,7 +287,7 @@ fn hinf_care<'py>(
 /// As `hinf_care`, returning `(P, report)`; `refine`, `balance` and `spectra` are the solver
 /// settings of the same names (see `RiccatiReport` for the fields).
 #[pyfunction]
-#[pyo3(signature = (A, B, Q, r, rho, L = None, *, warm_start = None, refine = true, balance = true, spectra = true))]
+#[pyo3(signature = (A, B, Q, r, rho, L = None, *, warm_start = None, refine = true, balance = false, spectra = true))]
 #[allow(non_snake_case, clippy::too_many_arguments)]
 fn hinf_care_report<'py>(
     py: Python<'py>,

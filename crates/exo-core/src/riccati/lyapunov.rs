@@ -16,7 +16,9 @@
 //! for blocks k ≥ l (sizes 1 or 2),
 //!   T_kkᵀ Y_kl + Y_kl T_ll = G_kl − Σ_{i<k} T_ikᵀ Y_il − Σ_{j<l} Y_kj T_jl,
 //! a 1×1 … 4×4 system solved by complete pivoting ([`super::dense::solve_small`]); a pivot below
-//! ε·‖system‖ (λ_i(F) + λ_j(F) ≈ 0: the operator is singular) is reported.
+//! ε·‖T‖ (λ_i(F) + λ_j(F) ≈ 0: the operator is singular) is reported; the Kronecker form
+//! reports only a numerically zero pivot (below ε²·‖F‖), as a badly scaled regular system has
+//! small pivots.
 
 use super::dense::{self, MatMut, MatRef};
 use super::schur;
@@ -184,7 +186,9 @@ fn kronecker<const LD: usize>(
             }
         }
     }
-    let tiny = f64::EPSILON * 4.0 * big * dim as f64;
+    // Only a numerically zero pivot is refused: a badly scaled but regular system has small
+    // pivots, and the callers judge the step by its residual anyway.
+    let tiny = f64::EPSILON * f64::EPSILON * 4.0 * big * dim as f64;
     for col in 0..dim {
         let mut piv = col;
         let mut best = k[col][col].abs();

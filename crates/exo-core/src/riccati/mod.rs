@@ -15,10 +15,11 @@
 //!   swapping adjacent 1×1/2×2 blocks (Bai–Demmel, LAPACK dtrexc/dlaexc, swaps failing the
 //!   stability test are rejected). With Z = [[U11, U12], [U21, U22]], P = U21 U11⁻¹, computed by
 //!   solving U11ᵀ Pᵀ = U21ᵀ with Gaussian elimination with partial pivoting, which also yields
-//!   U11⁻¹ and so the exact reciprocal 1-norm condition number of U11. P is symmetrized; when
-//!   its residual is above the rounding level ([`RiccatiSettings::refine_above`]), one Newton
-//!   step ([`RiccatiSettings::refine`]) follows, kept only if it lowers the residual (a Newton
-//!   step on a residual that is already rounding noise only adds noise, see `refine_above`). Optionally the Hamiltonian is balanced first by
+//!   U11⁻¹ and so the exact reciprocal 1-norm condition number of U11. P is symmetrized; then
+//!   one Newton step ([`RiccatiSettings::refine`]) on the residual evaluated in double-double
+//!   arithmetic — iterative refinement with an extra-precise residual, kept only if it lowers
+//!   that residual (with the plain residual the step would refine rounding noise, see
+//!   [`RiccatiSettings::refine_above`]). Optionally the Hamiltonian is balanced first by
 //!   a symplectic diagonal scaling ([`RiccatiSettings::balance`]).
 //! - **Warm path: Newton's method** from the previous sample's P (Newton–Kleinman in correction
 //!   form, each step a Lyapunov solve by Bartels–Stewart on the real Schur form of the closed
@@ -248,14 +249,16 @@ pub struct RiccatiSettings {
     /// Smallest accepted reciprocal 1-norm condition number of U11 (→ `IllConditioned`).
     /// Default 1e-13. Range [0, 1).
     pub min_rcond: f64,
-    /// One Newton step after the Schur solution when its relative residual exceeds
-    /// `refine_above`, kept if it lowers the residual. Default `true`.
+    /// One Newton step after the Schur solution, on the residual evaluated in double-double
+    /// arithmetic, kept if it lowers that accurate residual. Default `true`.
     pub refine: bool,
-    /// The refinement runs only above this relative residual. Default 1e-13 (≈ 100 n ε at
-    /// n = 4). Below it the residual is rounding noise (dominated by ε·|P||S||P|), and a Newton
-    /// step on noise moves P by up to ‖L⁻¹‖·noise, L the closed-loop Lyapunov operator: on
-    /// problems at 1.001 ρ_min that *lowered* the computed residual yet raised the error against
-    /// a 32-digit solution from ≈ 1e-10 to ≈ 1e-6 (tests/test_riccati.py). Range [0, 1).
+    /// The refinement runs only when the (double-precision) relative residual exceeds this.
+    /// Default 0: always. The step must use the accurate residual: at the rounding level the
+    /// plain one is mostly noise (ε·|P||S||P| can dwarf the true residual), and a Newton step
+    /// on noise moves P by up to ‖L⁻¹‖·noise (L the closed-loop Lyapunov operator) — on
+    /// problems at 1.001 ρ_min that raised the error against a 32-digit solution from ≈ 1e-8 to
+    /// ≈ 1e-4, while on badly scaled problems the same step is what brings the error from
+    /// ≈ 1e-5 to ≈ 1e-9 (tests/test_riccati.py). Range [0, 1).
     pub refine_above: f64,
     /// The warm path is accepted when the relative residual is ≤ this. Default 1e-12.
     pub warm_tol: f64,
@@ -284,11 +287,11 @@ pub struct RiccatiSettings {
 impl Default for RiccatiSettings {
     fn default() -> Self {
         Self {
-            balance: true,
+            balance: false,
             imaginary_axis_tol: 1e-12,
             min_rcond: 1e-13,
             refine: true,
-            refine_above: 1e-13,
+            refine_above: 0.0,
             warm_tol: 1e-12,
             max_newton_steps: 6,
             max_residual: 1e-8,

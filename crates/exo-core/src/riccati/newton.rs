@@ -215,3 +215,108 @@ pub(crate) fn iterate<const LD: usize>(
         steps += 1;
     }
 }
+
+/// Error-free transformations for the double-double residual (no FMA on the baseline target:
+/// Dekker's splitting).
+mod dd {
+    /// a + b = s + e exactly (Knuth's TwoSum).
+    #[inline(always)]
+    pub(super) fn two_sum(a: f64, b: f64) -> (f64, f64) {
+        let s = a + b;
+        let bb = s - a;
+        (s, (a - (s - bb)) + (b - bb))
+    }
+
+    /// Dekker's split a = hi + lo with 26-bit halves.
+    #[inline(always)]
+    pub(super) fn split(a: f64) -> (f64, f64) {
+        let c = 134_217_729.0 * a;
+        let hi = c - (c - a);
+        (hi, a - hi)
+    }
+
+    /// a·b = p + e exactly, the factors given pre-split.
+    #[inline(always)]
+    pub(super) fn two_prod(a: f64, (ah, al): (f64, f64), b: f64, (bh, bl): (f64, f64)) -> (f64, f64) {
+        let p = a * b;
+        (p, ((ah * bh - p) + ah * bl + al * bh) + al * bl)
+    }
+
+    /// A double-double accumulator (hi, lo).
+    #[derive(Clone, Copy, Default)]
+    pub(super) struct Acc {
+        hi: f64,
+        lo: f64,
+    }
+
+    impl Acc {
+        #[inline(always)]
+        pub(super) fn add(&mut self, x: f64) {
+            let (s, e) = two_sum(self.hi, x);
+            self.hi = s;
+            self.lo += e;
+        }
+
+        #[inline(always)]
+        pub(super) fn add_prod(&mut self, a: f64, sa: (f64, f64), b: f64, sb: (f64, f64)) {
+            let (p, e) = two_prod(a, sa, b, sb);
+            self.add(p);
+            self.lo += e;
+        }
+
+        #[inline(always)]
+        pub(super) fn value(&self) -> (f64, f64) {
+            two_sum(self.hi, self.lo)
+        }
+    }
+}
+
+/// R(P) = AᵀP + PA + Q − PSP evaluated in double-double arithmetic and rounded to double,
+/// into `r`; returns ‖R‖_F. The residual of a solution at the rounding level of the plain
+/// evaluation is mostly rounding noise (ε·|P||S||P| can dwarf the true residual); Newton's
+/// refinement step needs the true one. `w_hi`, `w_lo` are scratch (the double-double S P).
+pub(crate) fn residual_norm_accurate<const LD: usize>(
+    eq: &Equation<'_, LD>,
+    p: MatRef<'_, LD>,
+    r: &mut MatMut<'_, LD>,
+    w_hi: &mut MatMut<'_, LD>,
+    w_lo: &mut MatMut<'_, LD>,
+) -> f64 {
+    let n = LD;
+    // W = S P in double-double.
+    for j in 0..n {
+        for i in 0..n {
+            let mut acc = dd::Acc::default();
+            for k in 0..n {
+                let (s, q) = (eq.s[(i, k)], p[(k, j)]);
+                acc.add_prod(s, dd::split(s), q, dd::split(q));
+            }
+            let (hi, lo) = acc.value();
+            w_hi[(i, j)] = hi;
+            w_lo[(i, j)] = lo;
+        }
+    }
+    let mut ss = 0.0;
+    for j in 0..n {
+        for i in 0..=j {
+            let mut acc = dd::Acc::default();
+            acc.add(eq.q[(i, j)]);
+            for k in 0..n {
+                // (AᵀP)_ij = Σ_k A_ki P_kj, (PA)_ij = Σ_k P_ik A_kj.
+                let (a1, p1) = (eq.a[(k, i)], p[(k, j)]);
+                acc.add_prod(a1, dd::split(a1), p1, dd::split(p1));
+                let (p2, a2) = (p[(i, k)], eq.a[(k, j)]);
+                acc.add_prod(p2, dd::split(p2), a2, dd::split(a2));
+                // −(P W)_ij with W = W_hi + W_lo.
+                let (p3, wh) = (p[(i, k)], w_hi[(k, j)]);
+                acc.add_prod(-p3, dd::split(-p3), wh, dd::split(wh));
+                acc.add(-p3 * w_lo[(k, j)]);
+            }
+            let (v, _) = acc.value();
+            r[(i, j)] = v;
+            r[(j, i)] = v;
+            ss += if i == j { v * v } else { 2.0 * v * v };
+        }
+    }
+    libm::sqrt(ss)
+}

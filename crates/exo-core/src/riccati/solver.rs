@@ -432,19 +432,19 @@ fn cold<const NS: usize, const MS: usize>(
     let mut residual = newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t);
     let mut refined = false;
     if settings.refine && residual > settings.refine_above {
-        // Keep the Schur P in `spare` in case the step does not help.
+        // One Newton step on the residual evaluated in double-double (the plain one at this
+        // level is mostly rounding noise), kept when it lowers that accurate residual.
         dense::copy(n, n, p.rb(), &mut spare);
-        if newton::step(n, p, &mut nw, &mut counters).is_ok() {
-            let new_residual = newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t);
-            if new_residual < residual {
-                residual = new_residual;
-                refined = true;
-            }
+        let before = newton::residual_norm_accurate(eq, p.rb(), &mut nw.res.r, &mut nw.delta, &mut nw.lyap.t);
+        let stepped = newton::step(n, p, &mut nw, &mut counters).is_ok();
+        if stepped {
+            let after = newton::residual_norm_accurate(eq, p.rb(), &mut nw.res.r, &mut nw.delta, &mut nw.lyap.t);
+            refined = after < before;
         }
         if !refined {
             dense::copy(n, n, spare.rb(), p);
-            residual = newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t);
         }
+        residual = newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t);
     }
     if !(residual <= settings.max_residual) {
         return Err(RiccatiError::IllConditioned { rcond, residual });
