@@ -10,11 +10,10 @@ from __future__ import annotations
 import math
 import pickle
 
+import exohinf
 import numpy as np
 import pytest
 import scipy.linalg as sla
-
-import exohinf
 from exohinf import compare, scenarios
 from exohinf.batch import METRIC_COLUMNS, BatchResult, Job, simulate_batch
 from exohinf.experiments import Design

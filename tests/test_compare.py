@@ -9,10 +9,9 @@ import math
 import re
 from pathlib import Path
 
+import exohinf
 import numpy as np
 import pytest
-
-import exohinf
 from exohinf import compare
 from exohinf.__main__ import main
 from exohinf.batch import BatchResult
@@ -166,7 +165,7 @@ def test_tunings_are_within_the_budget_and_build() -> None:
     # The recorded objective is what the tuning case gives now (the code has not drifted).
     name = "computed_torque"
     row = compare._evaluate(name, [np.array(t["controllers"][name]["x_log10"])], None)[0]
-    j, v, ok = compare._score(row, budget)
+    j, _, ok = compare._score(row, budget)
     assert ok and j == pytest.approx(t["controllers"][name]["objective_deg"], rel=1e-9)
 
 

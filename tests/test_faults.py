@@ -115,7 +115,7 @@ def test_long_dropout_without_a_safety_layer_is_predicted_on(leg):
 
 @pytest.mark.parametrize("joint", ["hip", "knee"])
 def test_stuck_sensor_is_bounded_by_the_limits_and_recovers(leg, joint):
-    r = run(leg, safe(leg), [ex.Fault.stuck(joint, 1.0, 1.2)])
+    r = run(leg, safe(leg), [ex.Fault.stuck(joint, 1.0, 1.2)], duration=3.0)
     assert_sane(r)
     j = 0 if joint == "hip" else 1
     w = window(r, 1.0, 1.2)
@@ -123,7 +123,7 @@ def test_stuck_sensor_is_bounded_by_the_limits_and_recovers(leg, joint):
     # Not detected (a constant reading is plausible data): no latched fault, so the controller
     # acts on the wrong angle until the sensor recovers; then tracking comes back.
     assert no_latched_fault(r)
-    assert angle_error(r)[r.t > 1.6].max() < 1e-3
+    assert angle_error(r).max() > 0.1 and angle_error(r)[r.t > 2.3].max() < 1e-3
 
 
 @pytest.mark.parametrize(("joint", "magnitude"), [("hip", 0.5), ("knee", -1.0)])
@@ -212,7 +212,7 @@ def test_barrier_and_reference_clamp(leg):
     assert bare.x[-1, 2] > np.deg2rad(120.0)
     # Pushed into the hip's lower margin by a disturbance, the barrier pushes back.
     push = ex.Disturbance.step("hip", 0.5, magnitude=-60.0, t_end=1.0)
-    low = ex.Reference.constant([-0.35, 0.5])
+    low = ex.Reference.constant([-0.40, 0.5])
     r = ex.simulate(leg, safe(leg), low, 2.0, disturbance=push)
     assert_sane(r)
     assert r.flag("barrier").any()

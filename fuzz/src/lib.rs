@@ -137,12 +137,18 @@ fn check_solution<const N: usize>(
         assert!(residual <= 2.0 * settings.max_residual + 1e-13, "recomputed residual {residual:e} (report {:e})", report.residual);
     }
     let f = a - s * p;
+    if std::env::var_os("EXO_FUZZ_EXPLAIN").is_some() {
+        eprintln!("A = {a}S = {s}Q = {q}P = {p}report = {report:?}\nsettings = {settings:?}\nA - SP = {f}");
+    }
     if finite(&f) {
         let f = DMatrix::from_column_slice(N, N, f.as_slice());
         if let Some(schur) = nalgebra::Schur::try_new(f.clone(), f64::EPSILON, 100_000) {
             let worst = schur.complex_eigenvalues().iter().fold(f64::NEG_INFINITY, |m, z| m.max(z.re));
+            // An eigenvalue of a (nearly) defective cluster is only determined to about
+            // √ε·‖F‖ (fuzzing found such a case: regressions/riccati-near-defective-closed-loop,
+            // where the solver's max Re λ = −4.2e-9 and nalgebra's +7.2e-9 at ‖F‖ = 1.7).
             let norm = f.norm();
-            assert!(worst <= 1e-9 * norm, "A - SP not Hurwitz: max Re = {worst:e} (norm {norm:e})");
+            assert!(worst <= 1e-7 * norm, "A - SP not Hurwitz: max Re = {worst:e} (norm {norm:e})");
         }
     }
     if settings.require_positive_definite {

@@ -1,6 +1,6 @@
 """Type stubs of the Rust extension ``exohinf._exohinf``."""
 
-from typing import Any, Sequence, Union
+from typing import Any, Callable, Iterable, Sequence, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -127,6 +127,44 @@ class SlidingModeController(BaselineController):
         self, model: Exoskeleton, lam: ArrayLike, gain: ArrayLike, boundary: ArrayLike,
         dt: float = 1e-3, torque_limit: float | ArrayLike | None = None,
     ) -> None: ...
+
+class LqrController(BaselineController):
+    """LQR designed once at (x_op, u_op): the H∞ equation as ρ → ∞, u = u_ff − K(x̂ − x_d)."""
+
+    def __init__(
+        self, model: Exoskeleton, Q: ArrayLike, r: float, x_op: ArrayLike | None = None,
+        u_op: ArrayLike | None = None, dt: float = 1e-3, feedforward: bool = True,
+        torque_limit: float | ArrayLike | None = None,
+    ) -> None: ...
+    @property
+    def K(self) -> Array: ...
+    @property
+    def P(self) -> Array: ...
+    @property
+    def x_op(self) -> Array: ...
+    @property
+    def u_op(self) -> Array: ...
+    @property
+    def feedforward(self) -> bool: ...
+
+class PythonController:
+    """A controller in Python, called back once per sample by ``simulate``."""
+
+    def __init__(
+        self, update: Callable[[Array, Array, Array, Array], ArrayLike], dt: float = 1e-3,
+        reset: Callable[[Array], object] | None = None,
+    ) -> None: ...
+    @property
+    def dt(self) -> float: ...
+
+def plant_step(
+    model: Exoskeleton, x: ArrayLike, u: ArrayLike, d: ArrayLike | None = None,
+    dt: float = 1e-3, substeps: int = 4,
+) -> Array: ...
+def _simulate_batch(
+    jobs: Iterable[Any], progress: Callable[[int], object] | None = None,
+    threads: int | None = None, timing: bool = True, Q: ArrayLike | None = None,
+) -> dict[str, Any]: ...
 
 class HinfKalmanFilter:
     """Simon's H∞ filter with the nonlinear time update; measures θ1, θ2 by default."""

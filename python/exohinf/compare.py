@@ -31,11 +31,12 @@ import platform
 import subprocess
 import sys
 import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -44,14 +45,14 @@ from exohinf._errors import ExohinfError
 from exohinf._exohinf import (
     ComputedTorqueController,
     Disturbance,
-    Exoskeleton,
     ExoParams,
+    Exoskeleton,
     HinfController,
     LqrController,
     PdGravityController,
     SlidingModeController,
 )
-from exohinf.batch import METRIC_COLUMNS, BatchResult, Job, simulate_batch
+from exohinf.batch import BatchResult, Job, simulate_batch
 from exohinf.experiments import Design
 
 __all__ = [
@@ -965,7 +966,7 @@ def _fmt(v: float, digits: int = 3) -> str:
         return "—"
     if v == 0:
         return "0"
-    if abs(v) >= 10**digits:
+    if abs(v) >= 10**digits - 0.5:
         return f"{v:.0f}"
     return f"{v:.{digits}g}"
 
@@ -1003,8 +1004,8 @@ def _versions() -> dict[str, str]:
             out[pkg] = "not installed"
     for root in (Path(__file__).resolve().parents[2], Path.cwd()):
         try:
-            commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
-            dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain"], capture_output=True, text=True, timeout=5)
+            commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5, check=False)
+            dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain"], capture_output=True, text=True, timeout=5, check=False)
         except (OSError, subprocess.SubprocessError):
             continue
         if commit.returncode == 0:
@@ -1073,13 +1074,13 @@ def _plots(out: Path, summary: list[dict[str, Any]], res: BatchResult, order: li
     return files
 
 
-def _conclusions(summary: list[dict[str, Any]], res: BatchResult, timing: dict[str, dict[str, float]], order: list[str], settings: Settings, nmpc_rows: list[dict[str, Any]] | None, nmpc_timing: dict[str, Any] | None) -> list[str]:
+def _conclusions(summary: list[dict[str, Any]], res: BatchResult, timing: dict[str, dict[str, float]], order: list[str], settings: Settings, nmpc_rows: list[dict[str, Any]] | None, nmpc_timing: dict[str, Any] | None, tunings: dict[str, Any] | None = None) -> list[str]:
     """The conclusions, each sentence computed from the numbers."""
     lines: list[str] = []
     by = {(r["condition"], r["controller"]): r for r in summary}
     conds = [c for c in settings.conditions if (c, OURS) in by]
     others = [n for n in order if n != OURS and n != "nmpc"]
-    label = lambda n: CONTROLLERS[n].label  # noqa: E731
+    label = lambda n: CONTROLLERS[n].label
     wins, losses = [], []
     for c in conds:
         ours = by[(c, OURS)]
@@ -1130,10 +1131,22 @@ def _conclusions(summary: list[dict[str, Any]], res: BatchResult, timing: dict[s
         t_ours = timing[OURS]["median_us"]
         faster = sorted(((timing[n]["median_us"], n) for n in others if n in timing))
         lines.append(
-            f"- Compute: ours needs {_fmt(t_ours)} µs per tick (median; p99 {_fmt(timing[OURS]['p99_us'])} µs), "
-            + ", ".join(f"{_fmt(t_ours / t)}× {label(n)} ({_fmt(t)} µs)" for t, n in faster)
+            f"- Compute: ours needs {_fmt(t_ours)} µs per tick (median; p99 {_fmt(timing[OURS]['p99_us'])} µs), that is "
+            + ", ".join(f"{_fmt(t_ours / t)}× the time of {label(n)} ({_fmt(t)} µs)" for t, n in faster)
             + ": every baseline but the paper's law (same Riccati solve) is cheaper; all fit a 1 ms period."
         )
+    # Notes computed from the tunings and the model.
+    smc = (tunings or {}).get("controllers", {}).get("sliding_mode")
+    if smc and any((c, "sliding_mode") in by and _BY_NAME[c].disturbance for c in conds):
+        m0 = nominal_model().mass_matrix([0.0, 0.0])
+        accel = np.abs(np.linalg.solve(m0, [10.0, 10.0]))
+        k = min(smc["params"]["gain"])
+        if k < accel.max():
+            lines.append(
+                f"- Sliding mode: its switching gain K = {_fmt(k)} rad/s² (tuned on the undisturbed gait) "
+                f"is below the {_fmt(accel[1])} rad/s² that a 10 N·m interaction torque on both joints causes at the knee at rest "
+                f"(M(0)⁻¹·[10, 10] N·m = [{_fmt(accel[0])}, {_fmt(accel[1])}]): outside its boundary layer it cannot reject the disturbance conditions' torques, which is where its failures are."
+            )
     # Isolating the two ingredients.
     lines.append("")
     lines.append("**What each ingredient buys: the mean RMS error without it over ours (> 1: the ingredient helps; < 1: it hurts).**")
@@ -1259,6 +1272,26 @@ def write_report(out: Path, settings: Settings, tunings: dict[str, Any], data: d
             rows.append([CONTROLLERS[n].label, _cell(r, "rms_deg", "rms_lo", "rms_hi"), _fmt(r["rms_hip_deg"]), _fmt(r["rms_knee_deg"]), _fmt(r["max_deg"]), _cell(r, "energy_ratio", "energy_lo", "energy_hi"), _fmt(r["peak_hip"]), _fmt(r["peak_knee"]), fr])
         L.append(_table(["controller", "RMS [deg]", "RMS hip", "RMS knee", "max err [deg]", "energy ratio", "peak τ hip", "peak τ knee", "failures"], rows))
     L.append("")
+    L.append("## By scenario")
+    L.append("")
+    L.append("RMS angle error [deg] per scenario (Monte Carlo: mean over plants); every cell is in `summary_by_scenario.csv`.")
+    sby = {(r["condition"], r["controller"], r["scenario"]): r for r in by_scenario}
+    keys = list(settings.scenarios or ())
+    for c in [c for c in ("nominal", "torque_limits", "mismatch_20", "combined") if c in conds]:
+        L.append("")
+        L.append(f"**{c}**")
+        L.append("")
+        rows = []
+        for n in order:
+            vals = [sby.get((c, n, k)) for k in keys]
+            best_k = [min((sby[(c, m, k)]["rms_deg"] for m in order if (c, m, k) in sby), default=math.nan) for k in keys]
+            cells = []
+            for v, b in zip(vals, best_k):
+                text = _fmt(v["rms_deg"]) if v else "—"
+                cells.append(f"**{text}**" if v and v["rms_deg"] == b else text)
+            rows.append([CONTROLLERS[n].label, *cells])
+        L.append(_table(["controller", *keys], rows))
+    L.append("")
     L.append("## Pareto: tracking error vs energy")
     L.append("")
     L.append("![Pareto](pareto.png)")
@@ -1313,7 +1346,7 @@ def write_report(out: Path, settings: Settings, tunings: dict[str, Any], data: d
     L.append("")
     L.append("## Conclusions (generated from the numbers above)")
     L.append("")
-    L += _conclusions(summary, res, timing, order, settings, nmpc_rows, data.get("nmpc_timing"))
+    L += _conclusions(summary, res, timing, order, settings, nmpc_rows, data.get("nmpc_timing"), tunings)
     L.append("")
     L.append("## Exact configuration")
     L.append("")

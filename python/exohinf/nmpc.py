@@ -33,7 +33,13 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from exohinf._exohinf import Exoskeleton, ExoParams, LqrController, PythonController, Reference
+from exohinf._exohinf import (
+    ExoParams,
+    Exoskeleton,
+    LqrController,
+    PythonController,
+    Reference,
+)
 
 __all__ = ["available", "casadi_dynamics", "NmpcController"]
 
@@ -41,7 +47,7 @@ __all__ = ["available", "casadi_dynamics", "NmpcController"]
 def available() -> bool:
     """Whether CasADi can be imported."""
     try:
-        import casadi  # noqa: F401
+        import casadi
     except ImportError:
         return False
     return True

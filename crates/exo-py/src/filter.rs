@@ -86,8 +86,12 @@ impl PyHinfKalmanFilter {
         H: Option<&Bound<'_, PyAny>>,
         x0: Option<&Bound<'_, PyAny>>,
         P0: Option<&Bound<'_, PyAny>>,
-        substeps: u32,
+        substeps: i64,
     ) -> PyResult<Self> {
+        // Taken as i64 so that a negative count is a ParameterError, not an OverflowError.
+        let substeps = u32::try_from(substeps).map_err(|_| {
+            error(Kind::Parameter, format!("substeps must be an integer in [1, 4294967295], got {substeps}"))
+        })?;
         let (s, x0, p0) = read_settings(Q, R, theta, W, H, x0, P0)?;
         HinfKalmanFilter::new(model.0, dt, substeps, s, x0, p0).map(Self).map_err(parameter_error)
     }

@@ -41,18 +41,36 @@
 //! is large relative to the terms actually present), the extreme eigenvalues of P, max Re λ(A − SP), the QR sweeps and Newton steps
 //! spent, the path taken, rcond(U11) and the Hamiltonian's distance from the imaginary axis.
 //!
-//! # Sizes: why slices inside and const generics outside
+//! # Sizes: one engine, instantiated per order
 //!
-//! The kernels are written once over column-major slices with a runtime order and a leading
-//! dimension (LAPACK style, module `dense`). The fixed-size entries ([`solve`], [`solve_warm`],
-//! [`solve_hinf`], [`rho_min`]) take nalgebra `SMatrix<f64, N, N>` and give the kernels stack
-//! buffers shaped `[[[f64; N]; N]; 8]` (8N² = the 2N×2N Hamiltonian and its Schur vectors:
-//! stable Rust cannot write `[f64; 4 * N * N]` for a generic N, but it can nest arrays of N);
-//! the dynamic entries ([`solve_dyn`], …) use fixed-capacity stack buffers for orders up to
-//! [`MAX_DYN_ORDER`] = 16 (a 32×32 Hamiltonian, 17 KiB). So there is exactly one algorithm, the
-//! core never allocates, and the n = 4 controller pays only for a 1 KiB buffer. Generic nalgebra
-//! `Dim` code was the alternative, but `Dyn` storage needs `alloc`, so the dynamic path would
-//! have needed a second storage scheme anyway.
+//! The kernels (module `dense`: views; `schur`, `lyapunov`, `newton`, `solver`) are written
+//! once, over column-major *column arrays* `[[f64; LD]]` with a compile-time leading dimension
+//! LD and a runtime active order — LAPACK's layout, with the stride known to the compiler. The
+//! engine `solver::solve::<NS, MS>` is instantiated for one exact order NS = n (MS = 2n for the
+//! Hamiltonian), so every loop bound is a constant:
+//!
+//! - the fixed-size entries ([`solve`], [`solve_warm`], [`solve_hinf`], [`rho_min`]) take
+//!   nalgebra `SMatrix<f64, N, N>` and pick the instantiation for N by a `match N` on the
+//!   constant (one arm survives compilation; stable Rust cannot write `2 * N` in a generic
+//!   array length, the match can name it); their storage is nalgebra's own column arrays, used
+//!   in place;
+//! - the dynamic entries ([`solve_dyn`], [`care_weight_dyn`], [`rho_min_dyn`], for Python's
+//!   `care` up to n = [`MAX_DYN_ORDER`] = 16) dispatch the runtime n to the *same* 16
+//!   instantiations.
+//!
+//! So there is exactly one algorithm, the core never allocates (all storage is stack arrays of
+//! the exact size: 2.2 KiB at n = 4), and the n = 4 controller path is the same machine code as
+//! Python's `care` at n = 4. Generic nalgebra `Dim` code was the alternative, but `Dyn` storage
+//! needs `alloc`, and runtime-strided slices (the first version) ran 2–3× slower at n = 4.
+//!
+//! # Lyapunov solves, refinement, certificates
+//!
+//! Newton's Lyapunov equations use the symmetric Kronecker form for n ≤ 4 (10 unknowns, one
+//! small elimination) and Bartels–Stewart above (see `lyapunov`). The refinement step after the
+//! Schur method evaluates the residual in double-double arithmetic (see
+//! [`RiccatiSettings::refine_above`] for why). With [`RiccatiSettings::spectra`] off, the
+//! acceptance tests use a Cholesky factorization (P ≻ 0) and the Routh–Hurwitz criterion
+//! (A − SP Hurwitz, n ≤ 4) instead of eigenvalues.
 
 // Every acceptance test is written `!(x > limit)` on purpose: a NaN must fail it, and
 // `partial_cmp` chains would hide that.
@@ -424,8 +442,8 @@ fn solve_fixed<const N: usize>(
 }
 
 /// The stabilizing solution of AᵀP + PA + Q − PSP = 0 by the ordered Schur method (the cold
-/// path). S and Q should be symmetric (only their symmetric parts matter to the Hamiltonian
-/// method's correctness; pass symmetric matrices).
+/// path), 1 ≤ N ≤ 16 (larger N: `InvalidArgument`). S and Q must be symmetric (the method
+/// assumes it; [`hinf_weight`] and [`care_weight_dyn`] build a symmetric S).
 pub fn solve<const N: usize>(
     a: &SMatrix<f64, N, N>,
     s: &SMatrix<f64, N, N>,

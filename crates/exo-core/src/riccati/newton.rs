@@ -275,6 +275,7 @@ mod dd {
 /// into `r`; returns ‖R‖_F. The residual of a solution at the rounding level of the plain
 /// evaluation is mostly rounding noise (ε·|P||S||P| can dwarf the true residual); Newton's
 /// refinement step needs the true one. `w_hi`, `w_lo` are scratch (the double-double S P).
+/// Each factor is split once (Dekker), not once per product.
 pub(crate) fn residual_norm_accurate<const LD: usize>(
     eq: &Equation<'_, LD>,
     p: MatRef<'_, LD>,
@@ -283,34 +284,41 @@ pub(crate) fn residual_norm_accurate<const LD: usize>(
     w_lo: &mut MatMut<'_, LD>,
 ) -> f64 {
     let n = LD;
+    let split_all = |m: MatRef<'_, LD>| {
+        let mut out = [[(0.0f64, 0.0f64); LD]; LD];
+        for (j, col) in out.iter_mut().enumerate() {
+            for (i, v) in col.iter_mut().enumerate() {
+                *v = dd::split(m[(i, j)]);
+            }
+        }
+        out
+    };
+    let (sa, sp, ss_) = (split_all(eq.a), split_all(p), split_all(eq.s));
     // W = S P in double-double.
     for j in 0..n {
         for i in 0..n {
             let mut acc = dd::Acc::default();
             for k in 0..n {
-                let (s, q) = (eq.s[(i, k)], p[(k, j)]);
-                acc.add_prod(s, dd::split(s), q, dd::split(q));
+                acc.add_prod(eq.s[(i, k)], ss_[k][i], p[(k, j)], sp[j][k]);
             }
             let (hi, lo) = acc.value();
             w_hi[(i, j)] = hi;
             w_lo[(i, j)] = lo;
         }
     }
+    let sw = split_all(w_hi.rb());
     let mut ss = 0.0;
     for j in 0..n {
         for i in 0..=j {
             let mut acc = dd::Acc::default();
             acc.add(eq.q[(i, j)]);
             for k in 0..n {
-                // (AᵀP)_ij = Σ_k A_ki P_kj, (PA)_ij = Σ_k P_ik A_kj.
-                let (a1, p1) = (eq.a[(k, i)], p[(k, j)]);
-                acc.add_prod(a1, dd::split(a1), p1, dd::split(p1));
-                let (p2, a2) = (p[(i, k)], eq.a[(k, j)]);
-                acc.add_prod(p2, dd::split(p2), a2, dd::split(a2));
-                // −(P W)_ij with W = W_hi + W_lo.
-                let (p3, wh) = (p[(i, k)], w_hi[(k, j)]);
-                acc.add_prod(-p3, dd::split(-p3), wh, dd::split(wh));
-                acc.add(-p3 * w_lo[(k, j)]);
+                // (AᵀP)_ij = Σ_k A_ki P_kj, (PA)_ij = Σ_k P_ik A_kj, −(P W)_ij with W = W_hi + W_lo.
+                acc.add_prod(eq.a[(k, i)], sa[i][k], p[(k, j)], sp[j][k]);
+                acc.add_prod(p[(i, k)], sp[k][i], eq.a[(k, j)], sa[j][k]);
+                let (ph, pl) = sp[k][i];
+                acc.add_prod(-p[(i, k)], (-ph, -pl), w_hi[(k, j)], sw[j][k]);
+                acc.add(-p[(i, k)] * w_lo[(k, j)]);
             }
             let (v, _) = acc.value();
             r[(i, j)] = v;
