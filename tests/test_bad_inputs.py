@@ -6,11 +6,10 @@ from __future__ import annotations
 
 import re
 
+import bad_input_catalogue as catalogue
+import exohinf as ex
 import numpy as np
 import pytest
-
-import exohinf as ex
-import bad_input_catalogue as catalogue
 
 CASES = catalogue.cases()
 

@@ -5,10 +5,9 @@ it is promised. The safety layer's own guards (non-finite input, watchdog) are t
 
 from __future__ import annotations
 
+import exohinf as ex
 import numpy as np
 import pytest
-
-import exohinf as ex
 
 Q = np.diag([1e4, 10.0, 1e4, 10.0])
 LIMIT = np.array([150.0, 100.0])

@@ -7,13 +7,12 @@ finite and limited."""
 
 from __future__ import annotations
 
+import exohinf as ex
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
-
-import exohinf as ex
 
 LEG = ex.Exoskeleton(ex.ExoParams.default())
 Q = np.diag([1e4, 10.0, 1e4, 10.0])

@@ -134,7 +134,11 @@ fn check_solution<const N: usize>(
     assert!(report.residual <= settings.max_residual, "reported residual {} > max", report.residual);
     let residual = relative_residual(a, s, q, p);
     if residual.is_finite() {
-        assert!(residual <= 2.0 * settings.max_residual + 1e-13, "recomputed residual {residual:e} (report {:e})", report.residual);
+        assert!(
+            residual <= 2.0 * settings.max_residual + 1e-13,
+            "recomputed residual {residual:e} (report {:e})",
+            report.residual
+        );
     }
     let f = a - s * p;
     if std::env::var_os("EXO_FUZZ_EXPLAIN").is_some() {
@@ -256,9 +260,14 @@ fn run<const N: usize>(bytes: &mut Bytes<'_>) {
                 Err(RiccatiError::NonFiniteInput) => {
                     // Legitimate when S overflows at the smallest ρ the search may try.
                     let smallest = hinf_weight(&b, r, 2f64.powi(-(search.max_expansions as i32)), &l);
-                    assert!(!data_finite || !smallest.is_ok_and(|s| finite(&s)), "rho_min: NonFiniteInput for finite data");
+                    assert!(
+                        !data_finite || !smallest.is_ok_and(|s| finite(&s)),
+                        "rho_min: NonFiniteInput for finite data"
+                    );
                 }
-                Err(RiccatiError::InvalidArgument { what }) => assert!(!(r > 0.0), "InvalidArgument {what} for r = {r}"),
+                Err(RiccatiError::InvalidArgument { what }) => {
+                    assert!(!(r > 0.0), "InvalidArgument {what} for r = {r}")
+                }
                 Err(_) => {}
             }
         }

@@ -60,7 +60,7 @@ class SimResult:
 
     Faults and safety: ``u_plant`` (N, 2) the torque reaching the plant (``u`` after the injected
     actuator faults); ``faults`` (N,) the injected faults active at each sample, bit i =
-    :data:`FAULT_NAMES` [i] (see :meth:`fault_active`); ``safety`` (N,) the controller's safety
+    ``FAULT_NAMES[i]`` (see :meth:`fault_active`); ``safety`` (N,) the controller's safety
     flags after its update (bits :data:`SAFETY_FLAG_BITS`, names :data:`SAFETY_FLAG_NAMES`; 0
     without a :class:`~exohinf.SafeController`; see :meth:`flag`). ``y`` is NaN at a dropout.
     """
@@ -173,7 +173,7 @@ def simulate(
     [rad]: angle noise, a number or per joint; ``seed``: of the noise streams (the same seed
     gives the same run); ``dt``: sample period (default and required: the controller's, and the
     estimator's); ``delay``: sensor delay in samples; ``faults``: injected
-    :class:`~exohinf.Fault`\ s. Raises ParameterError for out-of-range settings (also ``seed``,
+    :class:`~exohinf.Fault` objects. Raises ParameterError for out-of-range settings (also ``seed``,
     ``substeps``, ``delay`` that are not integers in range) and InputError for malformed arrays.
     """
     _integer("seed", seed, 0, 2**64 - 1)

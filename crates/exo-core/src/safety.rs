@@ -225,10 +225,10 @@ impl SafetySettings {
     pub fn validate(&self) -> Result<(), ParamError> {
         let fail = |field, value, allowed| Err(ParamError { field, value, allowed });
         for j in 0..2 {
-            if !(self.torque_limit[j] > 0.0) {
+            if self.torque_limit[j].is_nan() || self.torque_limit[j] <= 0.0 {
                 return fail("torque_limit", self.torque_limit[j], "> 0 per joint (inf for no limit)");
             }
-            if !(self.torque_rate_limit[j] > 0.0) {
+            if self.torque_rate_limit[j].is_nan() || self.torque_rate_limit[j] <= 0.0 {
                 return fail(
                     "torque_rate_limit",
                     self.torque_rate_limit[j],
@@ -246,7 +246,8 @@ impl SafetySettings {
             if self.q_min[j].is_nan() || self.q_min[j] == f64::INFINITY {
                 return fail("q_min", self.q_min[j], "not NaN and < inf [rad] (-inf for no limit)");
             }
-            if !(self.q_max[j] - self.q_min[j] > 2.0 * self.barrier_margin) {
+            let span = self.q_max[j] - self.q_min[j];
+            if span.is_nan() || span <= 2.0 * self.barrier_margin {
                 return fail("q_max", self.q_max[j], "> q_min + 2 barrier_margin [rad] (inf for no limit)");
             }
             for (field, v) in

@@ -24,7 +24,8 @@
 //! - **Warm path: Newton's method** from the previous sample's P (Newton–Kleinman in correction
 //!   form, each step a Lyapunov solve by Bartels–Stewart on the real Schur form of the closed
 //!   loop). It is accepted only if within [`RiccatiSettings::max_newton_steps`] the relative
-//!   residual reaches [`RiccatiSettings::warm_tol`], A − SP is Hurwitz (max Re λ(A − SP) < 0,
+//!   residual reaches [`RiccatiSettings::warm_tol`] and the last correction is below
+//!   [`RiccatiSettings::warm_step_tol`] (relative), A − SP is Hurwitz (max Re λ(A − SP) < 0,
 //!   the eigenvalues from the same QR iteration) and P is positive definite; otherwise the
 //!   cold path runs ([`SolvePath::WarmFallbackToSchur`]). For indefinite S Newton's method is
 //!   not monotone and can converge to a non-stabilizing solution: hence the checks.
@@ -278,9 +279,20 @@ pub struct RiccatiSettings {
     /// ≈ 1e-4, while on badly scaled problems the same step is what brings the error from
     /// ≈ 1e-5 to ≈ 1e-9 (tests/test_riccati.py). Range [0, 1).
     pub refine_above: f64,
-    /// The warm path is accepted when the relative residual is ≤ this. Default 1e-12.
+    /// The warm path is accepted when the relative residual is ≤ this. Default 1e-14: the
+    /// forward error is about cond × residual, and at 1e-12 a random H∞ problem with ‖P‖ ≈ 2e4
+    /// (rcond(U11) ≈ 5e-5) was accepted 8e-7 away from the Schur solution; one more Newton step
+    /// (quadratic convergence) reaches the rounding level (≈ nε for this residual), so 1e-14 is
+    /// always reachable and usually costs no extra step.
     pub warm_tol: f64,
-    /// Newton steps the warm path may take before falling back. Default 6. Range 0..=100.
+    /// The warm path also needs its last Newton correction to be small:
+    /// ‖Δ‖_F ≤ `warm_step_tol`·‖P‖_F (it always takes at least one step). Default 1e-6: after a
+    /// quadratic step the error is ≈ C‖Δ‖²; on an ill-conditioned equation (‖P‖ ≈ 2.6e6) the
+    /// iterates can sit 3e-5 from the solution with a residual of 8e-15 while their corrections,
+    /// computed from rounding noise, stay large — this test sends those to the Schur method
+    /// (tests/properties.rs found the case). Range (0, 1).
+    pub warm_step_tol: f64,
+    /// Newton steps the warm path may take before falling back. Default 6. Range 1..=100.
     pub max_newton_steps: u32,
     /// A solution whose relative residual exceeds this is refused (→ `IllConditioned`).
     /// Default 1e-8. Range (0, ∞].
@@ -310,7 +322,8 @@ impl Default for RiccatiSettings {
             min_rcond: 1e-13,
             refine: true,
             refine_above: 0.0,
-            warm_tol: 1e-12,
+            warm_tol: 1e-14,
+            warm_step_tol: 1e-6,
             max_newton_steps: 6,
             max_residual: 1e-8,
             require_positive_definite: true,
@@ -341,8 +354,11 @@ impl RiccatiSettings {
         if !unit(self.warm_tol) {
             return Err(RiccatiError::InvalidArgument { what: "warm_tol must be in [0, 1)" });
         }
-        if self.max_newton_steps > 100 {
-            return Err(RiccatiError::InvalidArgument { what: "max_newton_steps must be at most 100" });
+        if !(self.warm_step_tol > 0.0 && self.warm_step_tol < 1.0) {
+            return Err(RiccatiError::InvalidArgument { what: "warm_step_tol must be in (0, 1)" });
+        }
+        if self.max_newton_steps == 0 || self.max_newton_steps > 100 {
+            return Err(RiccatiError::InvalidArgument { what: "max_newton_steps must be in 1..=100" });
         }
         if !(self.max_residual > 0.0) {
             return Err(RiccatiError::InvalidArgument { what: "max_residual must be > 0" });

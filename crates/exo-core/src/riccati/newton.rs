@@ -182,38 +182,74 @@ pub(crate) fn step<const LD: usize>(
     Ok(())
 }
 
-/// Newton's method from the P in `p` until the relative residual is ≤ `tol`, at most
-/// `max_steps` steps. On `Ok(residual)`, `w.res` holds R and A − SP at the returned P.
+/// Newton's method from the P in `p`: at least one step, until the relative residual is
+/// ≤ `tol` *and* the last correction satisfies ‖Δ‖_F ≤ `step_tol`·‖P‖_F, at most `max_steps`
+/// steps. The residual is evaluated in double until that test passes, then confirmed in
+/// double-double ([`residual_accurate`]); if the confirmation fails, the iteration goes on with
+/// the accurate residual. In double alone Newton's method stagnates where the rounded
+/// residual is noise: on an ill-conditioned equation (‖P‖ ≈ 2.6e6, S indefinite) that fixed
+/// point was 3e-5 from the solution with a residual of 3e-17 (tests/properties.rs found it).
+/// On `Ok(residual)`, `w.res` holds R and A − SP at the returned P.
 /// `Err(())` when the cap is hit, a Lyapunov solve fails, or the residual is not finite.
 pub(crate) fn iterate<const LD: usize>(
     eq: &Equation<'_, LD>,
     p: &mut MatMut<'_, LD>,
     max_steps: u32,
     tol: f64,
+    step_tol: f64,
     w: &mut NewtonWork<'_, LD>,
     counters: &mut Counters,
 ) -> Result<f64, ()> {
     let n = LD;
     let mut steps = 0;
+    let mut last_step = f64::INFINITY;
+    let mut accurate = false;
     loop {
-        let r = residual_norm(eq, p.rb(), &mut w.res);
+        let r = if accurate {
+            residual_accurate(eq, p.rb(), &mut w.res, &mut w.delta)
+        } else {
+            residual_norm(eq, p.rb(), &mut w.res)
+        };
         if !r.is_finite() {
             return Err(());
         }
+        let norm_p = dense::frobenius(n, n, p.rb());
         // The cheap bound's relative residual is ≤ the exact one: only when it passes is the
         // exact scale worth computing.
-        if r <= tol * eq.bound(dense::frobenius(n, n, p.rb())) {
+        if last_step <= step_tol && r <= tol * eq.bound(norm_p) {
             let rel = r / scale(eq, p.rb(), &mut w.delta, &mut w.lyap.t).max(f64::MIN_POSITIVE);
             if rel <= tol {
-                return Ok(rel);
+                if accurate {
+                    return Ok(rel);
+                }
+                accurate = true;
+                continue;
             }
         }
         if steps >= max_steps {
             return Err(());
         }
         step(n, p, w, counters)?;
+        last_step = dense::frobenius(n, n, w.delta.rb()) / dense::frobenius(n, n, p.rb()).max(f64::MIN_POSITIVE);
         steps += 1;
     }
+}
+
+/// As [`residual_norm`] (R into `w.r`, A − SP into `w.ac`, returns ‖R‖_F) with R evaluated in
+/// double-double ([`residual_norm_accurate`]); `w_lo` is scratch.
+pub(crate) fn residual_accurate<const LD: usize>(
+    eq: &Equation<'_, LD>,
+    p: MatRef<'_, LD>,
+    w: &mut ResidualWork<'_, LD>,
+    w_lo: &mut MatMut<'_, LD>,
+) -> f64 {
+    let norm = residual_norm_accurate(eq, p, &mut w.r, &mut w.sp, w_lo);
+    for j in 0..LD {
+        for i in 0..LD {
+            w.ac[(i, j)] = eq.a[(i, j)] - (w.sp[(i, j)] + w_lo[(i, j)]);
+        }
+    }
+    norm
 }
 
 /// Error-free transformations for the double-double residual (no FMA on the baseline target:

@@ -299,7 +299,9 @@ fn warm<const NS: usize, const MS: usize>(
     let [sp, ac, r, delta, t, u, w, mut spare] = blocks(&mut work.small);
     let [d, e, _, _] = &mut work.v;
     let mut nw = NewtonWork { res: ResidualWork { sp, ac, r }, delta, lyap: LyapunovWork { t, u, w } };
-    let residual = newton::iterate(eq, p, settings.max_newton_steps, settings.warm_tol, &mut nw, counters).ok()?;
+    let residual =
+        newton::iterate(eq, p, settings.max_newton_steps, settings.warm_tol, settings.warm_step_tol, &mut nw, counters)
+            .ok()?;
     let NewtonWork { res, delta, .. } = &mut nw;
     let ok = accept(n, p.rb(), res.ac.rb(), &mut spare, delta, d, e, settings, counters).ok()?;
     if !ok.hurwitz || (settings.require_positive_definite && !ok.pd) {
