@@ -100,7 +100,7 @@ fn settings(tag: u8) -> (RiccatiSettings, bool) {
         2 => (RiccatiSettings::care(), true),
         3 => (RiccatiSettings { balance: true, ..d }, true),
         4 => (RiccatiSettings { spectra: false, ..RiccatiSettings::care() }, true),
-        5 => (RiccatiSettings { refine: false, max_newton_steps: 0, ..d }, true),
+        5 => (RiccatiSettings { refine: false, max_newton_steps: 1, ..d }, true),
         6 => (RiccatiSettings { warm_tol: 1.5, ..d }, false),
         _ => (RiccatiSettings { max_residual: -1.0, ..d }, false),
     }

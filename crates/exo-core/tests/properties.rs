@@ -117,10 +117,17 @@ proptest! {
                 let dynamic = riccati::solve_dyn(4, a.as_slice(), s.as_slice(), q.as_slice(), None, &mut p_dyn, &settings);
                 prop_assert!(dynamic.is_ok());
                 prop_assert!(p.as_slice().iter().zip(&p_dyn).all(|(x, y)| x.to_bits() == y.to_bits()));
-                // Warm-started from a perturbed P: the same (unique) stabilizing solution.
+                // Warm-started from a perturbed P: the same (unique) stabilizing solution, to
+                // the accuracy its conditioning allows (both have residuals at rounding level;
+                // the forward error grows with κ(P), found up to 1e7 here).
                 let warm = p * (1.0 + 1e-3) + Mat4::identity() * (1e-6 * p.abs().max());
                 match riccati::solve_warm(&a, &s, &q, &warm, &settings) {
-                    Ok(w) => prop_assert!((w.p - p).abs().max() <= 1e-7 * p.abs().max(), "warm P differs"),
+                    Ok(w) => {
+                        prop_assert!(w.report.residual <= 1e-10 && w.report.max_real_closed_loop < 0.0);
+                        let kappa = sol.report.max_eig_p / sol.report.min_eig_p;
+                        let diff = (w.p - p).abs().max() / p.abs().max();
+                        prop_assert!(diff <= 1e-12 * kappa.max(1e3), "warm P differs by {diff:e} (kappa {kappa:e}, {:?})", w.report.path);
+                    }
                     Err(e) => prop_assert!(false, "cold Ok but warm {e:?}"),
                 }
             }

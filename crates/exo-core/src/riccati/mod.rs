@@ -285,12 +285,12 @@ pub struct RiccatiSettings {
     /// (quadratic convergence) reaches the rounding level (≈ nε for this residual), so 1e-14 is
     /// always reachable and usually costs no extra step.
     pub warm_tol: f64,
-    /// The warm path also needs its last Newton correction to be small:
-    /// ‖Δ‖_F ≤ `warm_step_tol`·‖P‖_F (it always takes at least one step). Default 1e-6: after a
-    /// quadratic step the error is ≈ C‖Δ‖²; on an ill-conditioned equation (‖P‖ ≈ 2.6e6) the
-    /// iterates can sit 3e-5 from the solution with a residual of 8e-15 while their corrections,
-    /// computed from rounding noise, stay large — this test sends those to the Schur method
-    /// (tests/properties.rs found the case). Range (0, 1).
+    /// The warm path also needs quadratic convergence: with step sizes d_k = ‖Δ_k‖_F/‖P‖_F,
+    /// either d_k ≤ 1e-14 or (k ≥ 2) d_k < d_{k−1} and the predicted next correction
+    /// d_k³/d_{k−1}² ≤ `warm_step_tol`. Default 1e-12. On an ill-conditioned equation
+    /// (‖P‖ ≈ 2.6e6) the iterates crept with steps of ~1e-6 and were 3e-6 from the solution with
+    /// an (exactly evaluated) residual of 1e-17; only the convergence rate shows it, and those
+    /// cases go to the Schur method (tests/properties.rs found the case). Range (0, 1).
     pub warm_step_tol: f64,
     /// Newton steps the warm path may take before falling back. Default 6. Range 1..=100.
     pub max_newton_steps: u32,
@@ -323,7 +323,7 @@ impl Default for RiccatiSettings {
             refine: true,
             refine_above: 0.0,
             warm_tol: 1e-14,
-            warm_step_tol: 1e-6,
+            warm_step_tol: 1e-12,
             max_newton_steps: 6,
             max_residual: 1e-8,
             require_positive_definite: true,

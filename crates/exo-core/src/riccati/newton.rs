@@ -182,15 +182,19 @@ pub(crate) fn step<const LD: usize>(
     Ok(())
 }
 
-/// Newton's method from the P in `p`: at least one step, until the relative residual is
-/// ≤ `tol` *and* the last correction satisfies ‖Δ‖_F ≤ `step_tol`·‖P‖_F, at most `max_steps`
-/// steps. The residual is evaluated in double until that test passes, then confirmed in
-/// double-double ([`residual_accurate`]); if the confirmation fails, the iteration goes on with
-/// the accurate residual. In double alone Newton's method stagnates where the rounded
-/// residual is noise: on an ill-conditioned equation (‖P‖ ≈ 2.6e6, S indefinite) that fixed
-/// point was 3e-5 from the solution with a residual of 3e-17 (tests/properties.rs found it).
-/// On `Ok(residual)`, `w.res` holds R and A − SP at the returned P.
-/// `Err(())` when the cap is hit, a Lyapunov solve fails, or the residual is not finite.
+/// Newton's method from the P in `p` until converged, at most `max_steps` steps. Converged
+/// means: the relative residual is ≤ `tol`, and the step sizes d_k = ‖Δ_k‖_F/‖P‖_F show
+/// quadratic convergence — either d_k ≤ 1e-14, or (k ≥ 2) d_k < d_{k−1} with the predicted next
+/// correction d_k³/d_{k−1}² ≤ `step_tol`. The residual is evaluated in double until that test
+/// passes, then confirmed in double-double ([`residual_accurate`]); if the confirmation fails,
+/// the iteration goes on with the accurate residual.
+///
+/// Both tests are needed: on an ill-conditioned equation (‖P‖ ≈ 2.6e6, S indefinite) the
+/// iterates crept towards the solution with steps of ~1e-6 and were still 3e-6 away when their
+/// residual — even evaluated exactly — was 1e-17 (tests/properties.rs found the case); only the
+/// convergence rate gives that away. On `Ok(residual)`, `w.res` holds R and A − SP at the
+/// returned P. `Err(())` when the cap is hit, a Lyapunov solve fails, or the residual is not
+/// finite.
 pub(crate) fn iterate<const LD: usize>(
     eq: &Equation<'_, LD>,
     p: &mut MatMut<'_, LD>,
@@ -202,7 +206,7 @@ pub(crate) fn iterate<const LD: usize>(
 ) -> Result<f64, ()> {
     let n = LD;
     let mut steps = 0;
-    let mut last_step = f64::INFINITY;
+    let (mut prev_step, mut last_step) = (f64::INFINITY, f64::INFINITY);
     let mut accurate = false;
     loop {
         let r = if accurate {
@@ -216,23 +220,56 @@ pub(crate) fn iterate<const LD: usize>(
         let norm_p = dense::frobenius(n, n, p.rb());
         // The cheap bound's relative residual is ≤ the exact one: only when it passes is the
         // exact scale worth computing.
-        if last_step <= step_tol && r <= tol * eq.bound(norm_p) {
+        let quadratic = last_step <= 1e-14
+            || (steps >= 2
+                && last_step < prev_step
+                && last_step * last_step * last_step <= step_tol * prev_step * prev_step);
+        if quadratic && r <= tol * eq.bound(norm_p) {
             let rel = r / scale(eq, p.rb(), &mut w.delta, &mut w.lyap.t).max(f64::MIN_POSITIVE);
             if rel <= tol {
                 if accurate {
-                    return Ok(rel);
+                    // The componentwise scale can exceed the terms that actually cancel by many
+                    // orders (|P||S||P| ≫ |PSP| for a large P and an indefinite S): also
+                    // require the accurate residual to be small against those terms.
+                    if r <= TERM_TOL * term_scale(eq, p.rb(), &mut w.delta, &mut w.lyap.t) {
+                        return Ok(rel);
+                    }
+                } else {
+                    accurate = true;
+                    continue;
                 }
-                accurate = true;
-                continue;
             }
         }
         if steps >= max_steps {
             return Err(());
         }
         step(n, p, w, counters)?;
+        prev_step = last_step;
         last_step = dense::frobenius(n, n, w.delta.rb()) / dense::frobenius(n, n, p.rb()).max(f64::MIN_POSITIVE);
         steps += 1;
     }
+}
+
+/// The warm path's second residual test: ‖R‖_F ≤ `TERM_TOL`·[`term_scale`] (R accurate).
+const TERM_TOL: f64 = 1e-13;
+
+/// ‖Q‖_F + ‖AᵀP + PA‖_F + ‖PSP‖_F: the size of the terms that cancel in R. `x`, `y` scratch.
+fn term_scale<const LD: usize>(eq: &Equation<'_, LD>, p: MatRef<'_, LD>, x: &mut MatMut<'_, LD>, y: &mut MatMut<'_, LD>) -> f64 {
+    let n = LD;
+    // x = S P, y = P x (PSP).
+    dense::matmul(n, n, n, eq.s, p, x);
+    dense::matmul(n, n, n, p, x.rb(), y);
+    let psp = dense::frobenius(n, n, y.rb());
+    // x = P A; AᵀP + PA = x + xᵀ.
+    dense::matmul(n, n, n, p, eq.a, x);
+    let mut ss = 0.0;
+    for j in 0..n {
+        for i in 0..n {
+            let v = x[(i, j)] + x[(j, i)];
+            ss += v * v;
+        }
+    }
+    eq.norm_q + libm::sqrt(ss) + psp
 }
 
 /// As [`residual_norm`] (R into `w.r`, A − SP into `w.ac`, returns ‖R‖_F) with R evaluated in
