@@ -3,6 +3,8 @@
 //! the cold path. A last pass times 100 000 consecutive ticks along a gait-like trajectory one
 //! by one and prints the worst case and the tail percentiles.
 
+#![allow(clippy::expect_used)] // benchmark set-up: a failure should stop the run loudly
+
 use std::hint::black_box;
 use std::time::Instant;
 

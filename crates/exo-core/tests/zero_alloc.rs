@@ -3,6 +3,8 @@
 //! lifecycle updates (H∞ filter + linearization + Riccati + gain) plus simulated plant steps
 //! run along gait-like and step trajectories after activation with the counters armed.
 
+#![allow(clippy::panic)] // a test binary: failures are panics
+
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 

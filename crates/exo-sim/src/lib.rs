@@ -210,7 +210,7 @@ impl DelayLine {
     /// Pushes the newest value and returns the one from `delay` samples ago.
     fn push(&mut self, value: Vec4) -> Vec4 {
         if self.buffer.is_empty() {
-            self.buffer.extend(std::iter::repeat(value).take(self.delay));
+            self.buffer.extend(std::iter::repeat_n(value, self.delay));
         }
         self.buffer.push_back(value);
         self.buffer.pop_front().unwrap_or(value)

@@ -225,16 +225,19 @@ pub(crate) fn iterate<const LD: usize>(
                 && last_step < prev_step
                 && last_step * last_step * last_step <= step_tol * prev_step * prev_step);
         if quadratic && r <= tol * eq.bound(norm_p) {
-            let rel = r / scale(eq, p.rb(), &mut w.delta, &mut w.lyap.t).max(f64::MIN_POSITIVE);
+            let componentwise = scale(eq, p.rb(), &mut w.delta, &mut w.lyap.t).max(f64::MIN_POSITIVE);
+            let rel = r / componentwise;
             if rel <= tol {
-                if accurate {
-                    // The componentwise scale can exceed the terms that actually cancel by many
-                    // orders (|P||S||P| ≫ |PSP| for a large P and an indefinite S): also
-                    // require the accurate residual to be small against those terms.
-                    if r <= TERM_TOL * term_scale(eq, p.rb(), &mut w.delta, &mut w.lyap.t) {
-                        return Ok(rel);
-                    }
-                } else {
+                // The componentwise scale can exceed the terms that actually cancel by many
+                // orders (|P||S||P| ≫ |PSP| for a large P and an indefinite S): the residual must
+                // also be small against those terms. The plain residual can tell only if its
+                // rounding level (ε × the componentwise scale) is well below them; otherwise
+                // the residual is re-evaluated in double-double.
+                let terms = term_scale(eq, p.rb(), &mut w.delta, &mut w.lyap.t);
+                if r <= TERM_TOL * terms && (accurate || componentwise <= PLAIN_RATIO * terms) {
+                    return Ok(rel);
+                }
+                if !accurate {
                     accurate = true;
                     continue;
                 }
@@ -252,9 +255,17 @@ pub(crate) fn iterate<const LD: usize>(
 
 /// The warm path's second residual test: ‖R‖_F ≤ `TERM_TOL`·[`term_scale`] (R accurate).
 const TERM_TOL: f64 = 1e-13;
+/// The plain residual decides alone when the componentwise scale is at most this many times
+/// the term scale (its rounding level is then ≤ 100 ε × the terms, well below `TERM_TOL`).
+const PLAIN_RATIO: f64 = 100.0;
 
 /// ‖Q‖_F + ‖AᵀP + PA‖_F + ‖PSP‖_F: the size of the terms that cancel in R. `x`, `y` scratch.
-fn term_scale<const LD: usize>(eq: &Equation<'_, LD>, p: MatRef<'_, LD>, x: &mut MatMut<'_, LD>, y: &mut MatMut<'_, LD>) -> f64 {
+fn term_scale<const LD: usize>(
+    eq: &Equation<'_, LD>,
+    p: MatRef<'_, LD>,
+    x: &mut MatMut<'_, LD>,
+    y: &mut MatMut<'_, LD>,
+) -> f64 {
     let n = LD;
     // x = S P, y = P x (PSP).
     dense::matmul(n, n, n, eq.s, p, x);
