@@ -1,6 +1,6 @@
 """Type stubs of the Rust extension ``exohinf._exohinf``."""
 
-from typing import Any, Callable, Iterable, Sequence, Union
+from typing import Any, Callable, Iterable, Literal, Sequence, Union, final
 
 import numpy as np
 import numpy.typing as npt
@@ -347,3 +347,92 @@ def run_loop(
     rate: float = 1000.0, seconds: float = 10.0, cpu: int | None = None,
     fifo: int | None = None, spin_us: int = 50,
 ) -> str: ...
+
+# Riccati solver
+
+_RiccatiPath = Literal["Schur", "SchurRefined", "Warm", "WarmFallbackToSchur", "WarmFallbackToSchurRefined"]
+
+@final
+class RiccatiReport:
+    """What one Riccati solve found (read-only).
+
+    residual: ‖AᵀP + PA + Q − PSP‖_F / ‖ |Q| + |Aᵀ||P| + |P||A| + |P||S||P| ‖_F (entrywise |·|);
+    min_eig_p, max_eig_p: extreme eigenvalues of P; max_real_closed_loop: max Re λ(A − SP)
+    (all three NaN with spectra=False); iterations = qr_sweeps + newton_steps; path: the path taken;
+    rcond: reciprocal 1-norm condition number of U11 and imaginary_axis_distance:
+    min |Re λ(H)| / ‖H‖_F (both NaN on the warm path).
+    """
+
+    @property
+    def residual(self) -> float: ...
+    @property
+    def min_eig_p(self) -> float: ...
+    @property
+    def max_eig_p(self) -> float: ...
+    @property
+    def max_real_closed_loop(self) -> float: ...
+    @property
+    def iterations(self) -> int: ...
+    @property
+    def qr_sweeps(self) -> int: ...
+    @property
+    def newton_steps(self) -> int: ...
+    @property
+    def path(self) -> _RiccatiPath: ...
+    @property
+    def rcond(self) -> float: ...
+    @property
+    def imaginary_axis_distance(self) -> float: ...
+    def as_dict(self) -> dict[str, float | int | str]: ...
+
+def care(A: npt.ArrayLike, B: npt.ArrayLike, Q: npt.ArrayLike, R: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """Stabilizing solution of AᵀP + PA − P B R⁻¹ Bᵀ P + Q = 0 (R symmetric invertible, possibly
+    indefinite), shape (n, n), 1 ≤ n ≤ 16, B (n, m) with m ≤ 32.
+
+    Raises InputError (shapes, non-finite, Q or R not symmetric, R singular) or
+    RiccatiError(reason in {"NoStabilizingSolution", "IllConditioned", "NoConvergence"}).
+    """
+
+def hinf_care(
+    A: npt.ArrayLike,
+    B: npt.ArrayLike,
+    Q: npt.ArrayLike,
+    r: float,
+    rho: float,
+    L: npt.ArrayLike | None = None,
+    *,
+    warm_start: npt.ArrayLike | None = None,
+) -> npt.NDArray[np.float64]:
+    """Stabilizing, positive definite P of AᵀP + PA + Q − P[(2/r)BBᵀ − ρ⁻²LLᵀ]P = 0 (L = I if None),
+    shape (n, n). With warm_start (the previous sample's P): Newton's method, falling back to the
+    ordered Schur method. Raises ParameterError (r, rho), InputError, or RiccatiError with reason
+    "NoStabilizingSolution", "NotPositiveDefinite", "IllConditioned" or "NoConvergence" (the
+    message gives rho_min when rho is below it).
+    """
+
+def hinf_care_report(
+    A: npt.ArrayLike,
+    B: npt.ArrayLike,
+    Q: npt.ArrayLike,
+    r: float,
+    rho: float,
+    L: npt.ArrayLike | None = None,
+    *,
+    warm_start: npt.ArrayLike | None = None,
+    refine: bool = True,
+    balance: bool = False,
+    spectra: bool = True,
+) -> tuple[npt.NDArray[np.float64], RiccatiReport]:
+    """As hinf_care, returning (P, report); refine/balance/spectra are the solver settings."""
+
+def rho_min(
+    A: npt.ArrayLike, B: npt.ArrayLike, Q: npt.ArrayLike, r: float, L: npt.ArrayLike | None = None, rtol: float = 1e-6
+) -> float:
+    """Smallest ρ with a stabilizing, positive definite H∞ solution (bisection to rtol; the
+    feasible upper end of the final bracket)."""
+
+def rho_min_bracket(
+    A: npt.ArrayLike, B: npt.ArrayLike, Q: npt.ArrayLike, r: float, L: npt.ArrayLike | None = None, rtol: float = 1e-6
+) -> tuple[float, float, float]:
+    """(rho, lower, upper): ρ_min and the final bracket (lower infeasible, upper = rho feasible;
+    lower = 0.0 when every ρ tried down to 2⁻⁶⁴ was feasible)."""

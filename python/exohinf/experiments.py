@@ -20,7 +20,7 @@ DEG = math.pi / 180.0
 class Design:
     """The controller and filter settings used by the reproduction (documented in the README).
 
-    Q, r, ρ: the H∞ controller's weights (ρ above ρ_min ≈ 4.9 of this Q at r = 0.01 along all
+    Q, r, ρ: the H∞ controller's weights (ρ above ρ_min ≈ 5.6 of this Q at r = 0.01 at rest and along all
     scenarios). Filter: process noise ``filter_q`` per sample, measurement noise from the
     encoder noise ``noise_std`` [rad], bound ``theta``.
     """

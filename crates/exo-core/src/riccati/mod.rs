@@ -23,12 +23,16 @@
 //!   a symplectic diagonal scaling ([`RiccatiSettings::balance`]).
 //! - **Warm path: Newton's method** from the previous sample's P (Newton–Kleinman in correction
 //!   form, each step a Lyapunov solve by Bartels–Stewart on the real Schur form of the closed
-//!   loop). It is accepted only if within [`RiccatiSettings::max_newton_steps`] the relative
-//!   residual reaches [`RiccatiSettings::warm_tol`] and the last correction is below
-//!   [`RiccatiSettings::warm_step_tol`] (relative), A − SP is Hurwitz (max Re λ(A − SP) < 0,
-//!   the eigenvalues from the same QR iteration) and P is positive definite; otherwise the
-//!   cold path runs ([`SolvePath::WarmFallbackToSchur`]). For indefinite S Newton's method is
-//!   not monotone and can converge to a non-stabilizing solution: hence the checks.
+//!   loop; Kronecker form for n ≤ 4). It is accepted only if within
+//!   [`RiccatiSettings::max_newton_steps`]: the relative residual reaches
+//!   [`RiccatiSettings::warm_tol`]; the steps show quadratic convergence
+//!   ([`RiccatiSettings::warm_step_tol`]); the residual is ≤ 1e-13 of the terms that cancel in
+//!   it, ‖Q‖ + ‖AᵀP + PA‖ + ‖PSP‖ (evaluated in double-double when the plain evaluation cannot
+//!   resolve that); A − SP is Hurwitz (max Re λ(A − SP) < 0, the eigenvalues from the same QR
+//!   iteration, or Routh–Hurwitz with `spectra` off) and P is positive definite. Otherwise the
+//!   cold path runs ([`SolvePath::WarmFallbackToSchur`]). For indefinite S Newton's method is not
+//!   monotone, can converge to a non-stabilizing solution, and in double precision can stagnate
+//!   away from the solution on ill-conditioned data: hence the checks.
 //!
 //! # The report
 //!
