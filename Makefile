@@ -13,7 +13,7 @@ $(VENV)/.installed: $(SOURCES)
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	rm -f python/exohinf/_exohinf*.so  # a stale build would shadow the fresh one
-	$(PY) -m pip install -q -e ".[test]"
+	$(PY) -m pip install -q -e ".[test,compare]"
 	touch $@
 
 reproduce: $(VENV)/.installed

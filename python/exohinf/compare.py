@@ -1032,7 +1032,11 @@ def _plots(out: Path, summary: list[dict[str, Any]], res: BatchResult, order: li
         front = sorted((p for p in pts if not any(q[0] <= p[0] and q[1] <= p[1] and q != p for q in pts)), key=lambda p: p[0])
         if len(front) > 1:
             ax.plot([p[0] for p in front], [p[1] for p in front], "k--", lw=0.8, zorder=2)
-        ax.set_xscale("log")
+        energies = [p[0] for p in pts]
+        if energies and max(energies) > 3 * min(energies):
+            ax.set_xscale("log")
+        else:  # a narrow range: linear, without an offset
+            ax.ticklabel_format(axis="x", style="plain", useOffset=False)
         ax.set_yscale("log")
         ax.set_title(cname, fontsize=10)
         ax.set_xlabel("energy ∫uᵀu dt / reference energy")

@@ -1,12 +1,13 @@
 //! Proof that the real-time path allocates nothing: a counting global allocator (this test
-//! binary only, since the count is process-wide) wraps the system allocator, and ≥ 100 000
+//! binary only, since the allocator is process-wide; it counts on the test thread) wraps the system allocator, and ≥ 100 000
 //! lifecycle updates (H∞ filter + linearization + Riccati + gain) plus simulated plant steps
 //! run along gait-like and step trajectories after activation with the counters armed.
 
 #![allow(clippy::panic)] // a test binary: failures are panics
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use exo_core::control::Trajectory;
 use exo_core::filter::FilterSettings;
@@ -19,25 +20,33 @@ use exo_core::{plant, ExoParams, Exoskeleton};
 
 struct Counting;
 
-static ARMED: AtomicBool = AtomicBool::new(false);
+thread_local! {
+    /// Armed on the test's own thread only: libtest's other threads (its timer, its output
+    /// capture) may allocate at any time and are not the real-time path.
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+}
+
+fn armed() -> bool {
+    ARMED.try_with(Cell::get).unwrap_or(false)
+}
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 static DEALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if ARMED.load(Ordering::SeqCst) {
+        if armed() {
             ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
         }
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        if ARMED.load(Ordering::SeqCst) {
+        if armed() {
             DEALLOCATIONS.fetch_add(1, Ordering::SeqCst);
         }
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if ARMED.load(Ordering::SeqCst) {
+        if armed() {
             ALLOCATIONS.fetch_add(1, Ordering::SeqCst);
         }
         unsafe { System.realloc(ptr, layout, new_size) }
@@ -83,7 +92,7 @@ fn closed_loop<T: Trajectory + Copy>(model: Exoskeleton, reference: T, ticks: us
     assert_eq!(controller.activate(&r0.state()), Ok(()));
     let mut command = EffortCommand::default();
     let mut degraded = 0;
-    ARMED.store(true, Ordering::SeqCst);
+    ARMED.with(|a| a.set(true));
     for k in 0..ticks {
         let t = k as f64 * DT;
         let measurement = JointMeasurement { hip_position: x[0], knee_position: x[2] };
@@ -96,7 +105,7 @@ fn closed_loop<T: Trajectory + Copy>(model: Exoskeleton, reference: T, ticks: us
             Err(e) => panic!("plant step failed: {e}"),
         };
     }
-    ARMED.store(false, Ordering::SeqCst);
+    ARMED.with(|a| a.set(false));
     let e = x - reference.at(ticks as f64 * DT).state();
     assert!(e[0].abs() < 1e-3 && e[2].abs() < 1e-3, "the loop did not track: {e:?}");
     degraded
