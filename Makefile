@@ -7,7 +7,7 @@ OUT ?= out
 export OPENBLAS_NUM_THREADS ?= 1
 SOURCES := pyproject.toml Cargo.toml $(shell find crates python -name '*.rs' -o -name 'Cargo.toml' 2>/dev/null)
 
-.PHONY: reproduce test
+.PHONY: reproduce test compare
 
 $(VENV)/.installed: $(SOURCES)
 	python3 -m venv $(VENV)
@@ -22,3 +22,7 @@ reproduce: $(VENV)/.installed
 test: $(VENV)/.installed
 	cargo test --workspace --release
 	$(PY) -m pytest
+
+# The full comparison report (500 Monte Carlo plants per condition; long on 2 cores).
+compare: $(VENV)/.installed
+	$(VENV)/bin/exohinf compare --out $(OUT)/compare
