@@ -113,7 +113,7 @@ def reproduce(out: Path, names: list[str] | None = None, progress: bool = True) 
     for name in tqdm(names, desc="scenarios", disable=not progress):
         scenario = scenarios.get(name)
         result = run(name, design)
-        save_result_plot(result, out / f"{name}.png", f"{name}: {scenario.description.split('. ')[0]}")
+        save_result_plot(result, out / f"{name}.png", f"{name}: {scenario.description.splitlines()[0]}")
         result.to_csv(out / f"{name}.csv")
         rows.append(_row(name, result))
     comparison = []
