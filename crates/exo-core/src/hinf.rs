@@ -2,7 +2,8 @@
 //!
 //! 1. linearize at the temporary operating point (x*, u*) = (x̂, u_prev):
 //!    A = ∇x[f + g u], B = g(x*);
-//! 2. solve AᵀP + PA + Q − P((2/r)BBᵀ − (1/ρ²)LLᵀ)P = 0 (warm-started from the last sample);
+//! 2. solve AᵀP + PA + Q − P((2/r)BBᵀ − (1/ρ²)LLᵀ)P = 0 (Newton warm-started from the
+//!    extrapolation 2P_k − P_(k−1) of the last two samples);
 //! 3. K = (1/r)BᵀP and u = −K(x̂ − x_d) (eq. 50), plus in `Feedforward` mode the flatness
 //!    torque τ_d = M(q_d)q̈_d + C(q_d, q̇_d) + G(q_d) (eq. 33) — our addition, not the paper's;
 //! 4. saturate per joint.
@@ -59,7 +60,10 @@ pub struct HinfSettings {
     pub mode: Mode,
     /// Per-joint torque limits [N·m] > 0 (∞ for none). Default none.
     pub torque_limit: Vec2,
-    /// Riccati solver settings.
+    /// Riccati solver settings. Default: [`RiccatiSettings::default`] with `spectra: false` —
+    /// at 1 kHz the acceptance tests run on certificates (Cholesky, Routh–Hurwitz) instead of
+    /// eigenvalues, and the report's three spectral fields are NaN (the controller reads only
+    /// the residual, the iterations and the path).
     pub riccati: RiccatiSettings,
     pub sampled_check: SampledCheck,
 }
@@ -74,7 +78,7 @@ impl Default for HinfSettings {
             dt: 1e-3,
             mode: Mode::Feedforward,
             torque_limit: Vec2::new(f64::INFINITY, f64::INFINITY),
-            riccati: RiccatiSettings::default(),
+            riccati: RiccatiSettings { spectra: false, ..RiccatiSettings::default() },
             sampled_check: SampledCheck::Refuse,
         }
     }
@@ -154,8 +158,13 @@ pub struct GainPoint {
 pub struct HinfController {
     model: Exoskeleton,
     settings: HinfSettings,
-    /// The last valid Riccati solution and gain (warm start of the next sample).
+    /// The last valid Riccati solution and gain.
     last: GainPoint,
+    /// The solution one sample before `last` (= `last.p` after a reset or a failed solve): the
+    /// warm start of the next sample is the linear extrapolation 2·P_k − P_(k−1), whose error
+    /// along a smooth trajectory is O(dt²) instead of the O(dt) of P_k alone — one Newton step
+    /// fewer per sample on the gait.
+    before: Mat4,
     /// The torque applied over the last sample: u* of the next linearization.
     u_prev: Vec2,
 }
@@ -169,7 +178,7 @@ impl HinfController {
         let x0 = Vec4::zeros();
         let u0 = Vec2::zeros();
         let last = Self::solve_at(&model, &settings, &x0, &u0, None)?;
-        let controller = Self { model, settings, last, u_prev: u0 };
+        let controller = Self { model, settings, last, before: last.p, u_prev: u0 };
         if settings.sampled_check == SampledCheck::Refuse {
             let spectral_radius = controller.sampled_spectral_radius(&x0, &u0)?;
             if spectral_radius.is_nan() || spectral_radius >= 1.0 {
@@ -268,6 +277,7 @@ impl JointController for HinfController {
         if let Ok(point) = Self::solve_at(&self.model, &self.settings, x0, &self.u_prev, None) {
             self.last = point;
         }
+        self.before = self.last.p;
     }
 
     fn update(&mut self, x_hat: &Vec4, reference: &RefPoint) -> Command {
@@ -276,7 +286,9 @@ impl JointController for HinfController {
             self.u_prev = Vec2::zeros();
             return Command { torque: self.u_prev, status: ControlStatus::NonFiniteInput, ..Command::default() };
         }
-        let (status, path) = match Self::solve_at(&self.model, &self.settings, x_hat, &self.u_prev, Some(&self.last.p))
+        let guess = self.last.p * 2.0 - self.before;
+        self.before = self.last.p;
+        let (status, path) = match Self::solve_at(&self.model, &self.settings, x_hat, &self.u_prev, Some(&guess))
         {
             Ok(point) => {
                 self.last = point;

@@ -1,36 +1,37 @@
 //! Column-major dense kernels: the storage every Riccati kernel works in.
 //!
-//! A view is a slice of columns `[[f64; LD]]` with a compile-time leading dimension LD and a
-//! runtime active order (n ≤ LD): element (i, j) is `cols[j][i]`. The compile-time LD lets the
-//! compiler fold the index arithmetic and keep the tiny loops tight; the solver's entry points
-//! check once that n fits the capacity, so every index below is in range by construction (the
-//! bounds checks stay as a second line of defence and cannot fire).
+//! A view is an array of NC columns `[[f64; LD]; NC]` (NC = LD unless said otherwise) with a
+//! runtime active order (n ≤ LD): element (i, j) is `cols[j][i]`. Both dimensions are
+//! compile-time constants, so with the engine instantiated at n = LD every loop bound is a
+//! constant and the compiler folds the index arithmetic and drops the bounds checks; the
+//! solver's entry points check once that n fits the capacity, so every index below is in range
+//! by construction (the bounds checks that remain cannot fire).
 
 use core::ops::{Index, IndexMut};
 
 /// A read-only column-major view.
 #[derive(Clone, Copy)]
-pub(crate) struct MatRef<'a, const LD: usize> {
-    cols: &'a [[f64; LD]],
+pub(crate) struct MatRef<'a, const LD: usize, const NC: usize = LD> {
+    cols: &'a [[f64; LD]; NC],
 }
 
 /// A mutable column-major view.
-pub(crate) struct MatMut<'a, const LD: usize> {
-    cols: &'a mut [[f64; LD]],
+pub(crate) struct MatMut<'a, const LD: usize, const NC: usize = LD> {
+    cols: &'a mut [[f64; LD]; NC],
 }
 
-impl<'a, const LD: usize> MatRef<'a, LD> {
-    pub(crate) fn new(cols: &'a [[f64; LD]]) -> Self {
+impl<'a, const LD: usize, const NC: usize> MatRef<'a, LD, NC> {
+    pub(crate) fn new(cols: &'a [[f64; LD]; NC]) -> Self {
         Self { cols }
     }
 }
 
-impl<'a, const LD: usize> MatMut<'a, LD> {
-    pub(crate) fn new(cols: &'a mut [[f64; LD]]) -> Self {
+impl<'a, const LD: usize, const NC: usize> MatMut<'a, LD, NC> {
+    pub(crate) fn new(cols: &'a mut [[f64; LD]; NC]) -> Self {
         Self { cols }
     }
 
-    pub(crate) fn rb(&self) -> MatRef<'_, LD> {
+    pub(crate) fn rb(&self) -> MatRef<'_, LD, NC> {
         MatRef { cols: self.cols }
     }
 
@@ -41,7 +42,7 @@ impl<'a, const LD: usize> MatMut<'a, LD> {
     }
 }
 
-impl<const LD: usize> Index<(usize, usize)> for MatRef<'_, LD> {
+impl<const LD: usize, const NC: usize> Index<(usize, usize)> for MatRef<'_, LD, NC> {
     type Output = f64;
     #[inline(always)]
     fn index(&self, (i, j): (usize, usize)) -> &f64 {
@@ -49,7 +50,7 @@ impl<const LD: usize> Index<(usize, usize)> for MatRef<'_, LD> {
     }
 }
 
-impl<const LD: usize> Index<(usize, usize)> for MatMut<'_, LD> {
+impl<const LD: usize, const NC: usize> Index<(usize, usize)> for MatMut<'_, LD, NC> {
     type Output = f64;
     #[inline(always)]
     fn index(&self, (i, j): (usize, usize)) -> &f64 {
@@ -57,7 +58,7 @@ impl<const LD: usize> Index<(usize, usize)> for MatMut<'_, LD> {
     }
 }
 
-impl<const LD: usize> IndexMut<(usize, usize)> for MatMut<'_, LD> {
+impl<const LD: usize, const NC: usize> IndexMut<(usize, usize)> for MatMut<'_, LD, NC> {
     #[inline(always)]
     fn index_mut(&mut self, (i, j): (usize, usize)) -> &mut f64 {
         &mut self.cols[j][i]
@@ -106,10 +107,8 @@ pub(crate) fn matmul<const LD: usize>(
         }
         for l in 0..k {
             let blj = b[(l, j)];
-            if blj != 0.0 {
-                for i in 0..m {
-                    c[(i, j)] += a[(i, l)] * blj;
-                }
+            for i in 0..m {
+                c[(i, j)] += a[(i, l)] * blj;
             }
         }
     }
@@ -152,10 +151,8 @@ pub(crate) fn matmul_nt<const LD: usize>(
         }
         for l in 0..k {
             let bjl = b[(j, l)];
-            if bjl != 0.0 {
-                for i in 0..m {
-                    c[(i, j)] += a[(i, l)] * bjl;
-                }
+            for i in 0..m {
+                c[(i, j)] += a[(i, l)] * bjl;
             }
         }
     }
@@ -228,10 +225,10 @@ pub(crate) fn norm_inf<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_, 
 /// Gaussian elimination with partial pivoting on `a` (n×n), applied to the `nrhs` columns of
 /// `b` at the same time (row swaps act on whole rows, so no pivot vector is stored), then back
 /// substitution: on return `b` holds a⁻¹ b. `Err(())` on an exactly zero pivot.
-pub(crate) fn gauss_solve<const LD: usize>(
+pub(crate) fn gauss_solve<const LD: usize, const NB: usize>(
     n: usize,
     a: &mut MatMut<'_, LD>,
-    b: &mut MatMut<'_, LD>,
+    b: &mut MatMut<'_, LD, NB>,
     nrhs: usize,
 ) -> Result<(), ()> {
     for k in 0..n {

@@ -58,8 +58,8 @@ pub(crate) fn solve<const LD: usize>(
     x: &mut MatMut<'_, LD>,
     work: &mut LyapunovWork<'_, LD>,
 ) -> Result<LyapunovInfo, LyapunovError> {
-    if n <= KRONECKER_MAX_ORDER {
-        kronecker(n, f, c, x)?;
+    if n == LD && LD <= KRONECKER_MAX_ORDER {
+        kronecker(f, c, x)?;
         return Ok(LyapunovInfo { sweeps: 0 });
     }
     let LyapunovWork { t, u, w } = work;
@@ -148,88 +148,103 @@ pub(crate) fn solve_quasi_triangular<const LD: usize>(
     Ok(())
 }
 
-/// Index of the unknown x_pq, p ≤ q, in the packed upper triangle (column by column).
-#[inline(always)]
-fn packed(p: usize, q: usize) -> usize {
-    let (p, q) = if p <= q { (p, q) } else { (q, p) };
-    q * (q + 1) / 2 + p
-}
+/// Index of the unknown x_pq = x_qp in the packed upper triangle (column by column):
+/// `PACKED[p][q]` = q(q+1)/2 + p for p ≤ q. The index does not depend on n.
+const PACKED: [[usize; KRONECKER_MAX_ORDER]; KRONECKER_MAX_ORDER] =
+    [[0, 1, 3, 6], [1, 2, 4, 7], [3, 4, 5, 8], [6, 7, 8, 9]];
 
-/// Fᵀ X + X F = C for n ≤ [`KRONECKER_MAX_ORDER`] by the symmetric Kronecker form.
-fn kronecker<const LD: usize>(
-    n: usize,
-    f: MatRef<'_, LD>,
-    c: MatRef<'_, LD>,
-    x: &mut MatMut<'_, LD>,
-) -> Result<(), LyapunovError> {
-    let n = if n == LD { LD.min(KRONECKER_MAX_ORDER) } else { n.min(KRONECKER_MAX_ORDER) };
+/// Fᵀ X + X F = C for n = LD ≤ [`KRONECKER_MAX_ORDER`] by the symmetric Kronecker form (the
+/// order a compile-time constant, so every loop below has constant bounds). The system is
+/// stored by columns (`k[col][row]`, the right-hand side as column `KDIM`), so that each
+/// elimination update runs down a contiguous column.
+fn kronecker<const LD: usize>(f: MatRef<'_, LD>, c: MatRef<'_, LD>, x: &mut MatMut<'_, LD>) -> Result<(), LyapunovError> {
+    let n = LD.min(KRONECKER_MAX_ORDER);
     let dim = n * (n + 1) / 2;
-    // Augmented rows [K | c].
-    let mut k = [[0.0f64; KDIM + 1]; KDIM];
-    let mut big = 0.0f64;
+    // Row (i, j), i ≤ j: Σ_l F_li x_lj + Σ_l x_il F_lj = C_ij.
+    let mut k = [[0.0f64; KDIM]; KDIM + 1];
     for j in 0..n {
         for i in 0..=j {
-            let row = &mut k[packed(i, j)];
+            let row = PACKED[i][j];
             for l in 0..n {
-                row[packed(l, j)] += f[(l, i)];
-                row[packed(i, l)] += f[(l, j)];
+                k[PACKED[l][j]][row] += f[(l, i)];
+                k[PACKED[i][l]][row] += f[(l, j)];
             }
-            row[KDIM] = c[(i, j)];
+            k[KDIM][row] = c[(i, j)];
         }
     }
     // Scale of the system: every coefficient is a sum of at most 4 entries of F.
+    let mut big = 0.0f64;
     for j in 0..n {
         for i in 0..n {
-            let v = f[(i, j)].abs();
-            if v > big {
-                big = v;
-            }
+            big = big.max(f[(i, j)].abs());
         }
     }
     // Only a numerically zero pivot is refused: a badly scaled but regular system has small
     // pivots, and the callers judge the step by its residual anyway.
     let tiny = f64::EPSILON * f64::EPSILON * 4.0 * big * dim as f64;
-    for col in 0..dim {
-        let mut piv = col;
-        let mut best = k[col][col].abs();
-        for (r, row) in k.iter().enumerate().take(dim).skip(col + 1) {
-            let v = row[col].abs();
-            if v > best {
-                best = v;
-                piv = r;
-            }
-        }
-        if !(best > tiny) {
-            return Err(LyapunovError::Singular);
-        }
-        if piv != col {
-            k.swap(col, piv);
-        }
-        let (top, rest) = k.split_at_mut(col + 1);
-        let Some(pivot_row) = top.last() else { return Err(LyapunovError::Singular) };
-        let inv = 1.0 / pivot_row[col];
-        for row in rest.iter_mut().take(dim - col - 1) {
-            let l = row[col] * inv;
-            // Whole rows, fixed length: the columns left of the pivot are never read again, and
-            // a fixed trip count lets the update vectorize.
-            for (x, y) in row.iter_mut().zip(pivot_row.iter()) {
-                *x -= l * y;
-            }
-        }
-    }
+    // One elimination step per pivot column, the column index a constant of each call so that
+    // the short inner loops are fully unrolled (they were dominated by loop control).
+    eliminate::<0>(&mut k, dim, tiny)?;
+    eliminate::<1>(&mut k, dim, tiny)?;
+    eliminate::<2>(&mut k, dim, tiny)?;
+    eliminate::<3>(&mut k, dim, tiny)?;
+    eliminate::<4>(&mut k, dim, tiny)?;
+    eliminate::<5>(&mut k, dim, tiny)?;
+    eliminate::<6>(&mut k, dim, tiny)?;
+    eliminate::<7>(&mut k, dim, tiny)?;
+    eliminate::<8>(&mut k, dim, tiny)?;
+    eliminate::<9>(&mut k, dim, tiny)?;
     let mut sol = [0.0f64; KDIM];
     for r in (0..dim).rev() {
-        let mut v = k[r][KDIM];
+        let mut v = k[KDIM][r];
         for cc in r + 1..dim {
-            v -= k[r][cc] * sol[cc];
+            v -= k[cc][r] * sol[cc];
         }
         sol[r] = v / k[r][r];
     }
     for j in 0..n {
         for i in 0..=j {
-            let v = sol[packed(i, j)];
+            let v = sol[PACKED[i][j]];
             x[(i, j)] = v;
             x[(j, i)] = v;
+        }
+    }
+    Ok(())
+}
+
+/// Gaussian elimination with partial pivoting on pivot column `COL` of the column-stored
+/// system `k` (order `dim`, right-hand side in column `KDIM`); nothing when COL ≥ dim.
+#[inline(always)]
+fn eliminate<const COL: usize>(k: &mut [[f64; KDIM]; KDIM + 1], dim: usize, tiny: f64) -> Result<(), LyapunovError> {
+    if COL >= dim {
+        return Ok(());
+    }
+    let mut piv = COL;
+    let mut best = k[COL][COL].abs();
+    for r in COL + 1..dim {
+        let v = k[COL][r].abs();
+        if v > best {
+            best = v;
+            piv = r;
+        }
+    }
+    if !(best > tiny) {
+        return Err(LyapunovError::Singular);
+    }
+    let (pivot_col, rest) = k.split_at_mut(COL + 1);
+    let Some(multipliers) = pivot_col.last_mut() else { return Err(LyapunovError::Singular) };
+    multipliers.swap(COL, piv);
+    let inv = 1.0 / multipliers[COL];
+    for r in COL + 1..dim {
+        multipliers[r] *= inv;
+    }
+    // Columns right of the pivot and the right-hand side: those left of it are never read
+    // again.
+    for column in rest.iter_mut() {
+        column.swap(COL, piv);
+        let top = column[COL];
+        for r in COL + 1..dim {
+            column[r] -= multipliers[r] * top;
         }
     }
     Ok(())

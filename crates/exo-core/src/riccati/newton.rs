@@ -325,32 +325,44 @@ mod dd {
         let p = a * b;
         (p, ((ah * bh - p) + ah * bl + al * bh) + al * bl)
     }
+}
 
-    /// A double-double accumulator (hi, lo).
-    #[derive(Clone, Copy, Default)]
-    pub(super) struct Acc {
-        hi: f64,
-        lo: f64,
+/// Dekker's splits of an LD×LD matrix, stored by columns like the views (`hi[j][i]`).
+struct Split<const LD: usize> {
+    hi: [[f64; LD]; LD],
+    lo: [[f64; LD]; LD],
+}
+
+impl<const LD: usize> Split<LD> {
+    /// The splits of the matrix with entries `m(i, j)`.
+    #[inline(always)]
+    fn of(m: impl Fn(usize, usize) -> f64) -> Self {
+        let mut out = Self { hi: [[0.0; LD]; LD], lo: [[0.0; LD]; LD] };
+        for j in 0..LD {
+            for i in 0..LD {
+                (out.hi[j][i], out.lo[j][i]) = dd::split(m(i, j));
+            }
+        }
+        out
     }
+}
 
-    impl Acc {
-        #[inline(always)]
-        pub(super) fn add(&mut self, x: f64) {
-            let (s, e) = two_sum(self.hi, x);
-            self.hi = s;
-            self.lo += e;
-        }
+/// Double-double accumulators of one column, updated lane by lane (the lanes are independent,
+/// so the loops vectorize).
+struct Column<const LD: usize> {
+    hi: [f64; LD],
+    lo: [f64; LD],
+}
 
-        #[inline(always)]
-        pub(super) fn add_prod(&mut self, a: f64, sa: (f64, f64), b: f64, sb: (f64, f64)) {
-            let (p, e) = two_prod(a, sa, b, sb);
-            self.add(p);
-            self.lo += e;
-        }
-
-        #[inline(always)]
-        pub(super) fn value(&self) -> (f64, f64) {
-            two_sum(self.hi, self.lo)
+impl<const LD: usize> Column<LD> {
+    /// acc_i += x_i·b for the column x (values and splits) and the scalar b (value and split).
+    #[inline(always)]
+    fn add_scaled(&mut self, x: &[f64; LD], xh: &[f64; LD], xl: &[f64; LD], b: f64, (bh, bl): (f64, f64)) {
+        for i in 0..LD {
+            let (p, e) = dd::two_prod(x[i], (xh[i], xl[i]), b, (bh, bl));
+            let (s, f) = dd::two_sum(self.hi[i], p);
+            self.hi[i] = s;
+            self.lo[i] += f + e;
         }
     }
 }
@@ -359,7 +371,8 @@ mod dd {
 /// into `r`; returns ‖R‖_F. The residual of a solution at the rounding level of the plain
 /// evaluation is mostly rounding noise (ε·|P||S||P| can dwarf the true residual); Newton's
 /// refinement step needs the true one. `w_hi`, `w_lo` are scratch (the double-double S P).
-/// Each factor is split once (Dekker), not once per product.
+/// Each factor is split once (Dekker), not once per product; every product is a column times
+/// a scalar, R column by column, so that the lanes vectorize.
 pub(crate) fn residual_norm_accurate<const LD: usize>(
     eq: &Equation<'_, LD>,
     p: MatRef<'_, LD>,
@@ -368,43 +381,48 @@ pub(crate) fn residual_norm_accurate<const LD: usize>(
     w_lo: &mut MatMut<'_, LD>,
 ) -> f64 {
     let n = LD;
-    let split_all = |m: MatRef<'_, LD>| {
-        let mut out = [[(0.0f64, 0.0f64); LD]; LD];
-        for (j, col) in out.iter_mut().enumerate() {
-            for (i, v) in col.iter_mut().enumerate() {
-                *v = dd::split(m[(i, j)]);
-            }
-        }
-        out
-    };
-    let (sa, sp, ss_) = (split_all(eq.a), split_all(p), split_all(eq.s));
-    // W = S P in double-double.
+    let column = |m: MatRef<'_, LD>, j: usize| -> [f64; LD] { core::array::from_fn(|i| m[(i, j)]) };
+    let (sp, ss_) = (Split::<LD>::of(|i, j| p[(i, j)]), Split::<LD>::of(|i, j| eq.s[(i, j)]));
+    // Aᵀ by columns: column k of Aᵀ is row k of A.
+    let at: [[f64; LD]; LD] = core::array::from_fn(|k| core::array::from_fn(|i| eq.a[(k, i)]));
+    let sat = Split::<LD>::of(|i, k| at[k][i]);
+    let sa = Split::<LD>::of(|i, j| eq.a[(i, j)]);
+    let (pc, sc): ([[f64; LD]; LD], [[f64; LD]; LD]) =
+        (core::array::from_fn(|k| column(p, k)), core::array::from_fn(|k| column(eq.s, k)));
+    // W = S P in double-double: W[:, j] = Σ_k S[:, k] P_kj.
     for j in 0..n {
+        let mut acc = Column::<LD> { hi: [0.0; LD], lo: [0.0; LD] };
+        for k in 0..n {
+            acc.add_scaled(&sc[k], &ss_.hi[k], &ss_.lo[k], p[(k, j)], (sp.hi[j][k], sp.lo[j][k]));
+        }
         for i in 0..n {
-            let mut acc = dd::Acc::default();
-            for k in 0..n {
-                acc.add_prod(eq.s[(i, k)], ss_[k][i], p[(k, j)], sp[j][k]);
-            }
-            let (hi, lo) = acc.value();
+            let (hi, lo) = dd::two_sum(acc.hi[i], acc.lo[i]);
             w_hi[(i, j)] = hi;
             w_lo[(i, j)] = lo;
         }
     }
-    let sw = split_all(w_hi.rb());
+    let sw = Split::<LD>::of(|i, j| w_hi[(i, j)]);
+    let (neg_pc, neg_ph, neg_pl): ([[f64; LD]; LD], [[f64; LD]; LD], [[f64; LD]; LD]) = (
+        core::array::from_fn(|k| core::array::from_fn(|i| -pc[k][i])),
+        core::array::from_fn(|k| core::array::from_fn(|i| -sp.hi[k][i])),
+        core::array::from_fn(|k| core::array::from_fn(|i| -sp.lo[k][i])),
+    );
+    // R[:, j] = Q[:, j] + Σ_k (Aᵀ[:, k] P_kj + P[:, k] A_kj − P[:, k] W_kj), W = W_hi + W_lo.
     let mut ss = 0.0;
     for j in 0..n {
-        for i in 0..=j {
-            let mut acc = dd::Acc::default();
-            acc.add(eq.q[(i, j)]);
-            for k in 0..n {
-                // (AᵀP)_ij = Σ_k A_ki P_kj, (PA)_ij = Σ_k P_ik A_kj, −(P W)_ij with W = W_hi + W_lo.
-                acc.add_prod(eq.a[(k, i)], sa[i][k], p[(k, j)], sp[j][k]);
-                acc.add_prod(p[(i, k)], sp[k][i], eq.a[(k, j)], sa[j][k]);
-                let (ph, pl) = sp[k][i];
-                acc.add_prod(-p[(i, k)], (-ph, -pl), w_hi[(k, j)], sw[j][k]);
-                acc.add(-p[(i, k)] * w_lo[(k, j)]);
+        let mut acc = Column::<LD> { hi: column(eq.q, j), lo: [0.0; LD] };
+        for k in 0..n {
+            acc.add_scaled(&at[k], &sat.hi[k], &sat.lo[k], p[(k, j)], (sp.hi[j][k], sp.lo[j][k]));
+            acc.add_scaled(&pc[k], &sp.hi[k], &sp.lo[k], eq.a[(k, j)], (sa.hi[j][k], sa.lo[j][k]));
+            acc.add_scaled(&neg_pc[k], &neg_ph[k], &neg_pl[k], w_hi[(k, j)], (sw.hi[j][k], sw.lo[j][k]));
+            let w = w_lo[(k, j)];
+            for i in 0..n {
+                acc.lo[i] -= pc[k][i] * w;
             }
-            let (v, _) = acc.value();
+        }
+        // The upper triangle, mirrored (R is symmetric).
+        for i in 0..=j {
+            let (v, _) = dd::two_sum(acc.hi[i], acc.lo[i]);
             r[(i, j)] = v;
             r[(j, i)] = v;
             ss += if i == j { v * v } else { 2.0 * v * v };

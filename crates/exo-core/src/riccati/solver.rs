@@ -385,12 +385,10 @@ fn cold<const NS: usize, const MS: usize>(
     // P' = U21 U11⁻¹: solve U11ᵀ [P'ᵀ, W] = [U21ᵀ, I], so W = U11⁻ᵀ and ‖U11⁻¹‖₁ = ‖W‖_∞.
     let rcond;
     {
-        let (lu_cols, rest) = small.split_at_mut(1);
-        let [lu_block] = lu_cols else {
-            return Err(RiccatiError::InvalidArgument { what: "workspace" });
-        };
-        let mut lu = MatMut::new(lu_block);
-        let mut rhs = MatMut::new(rest.as_flattened_mut());
+        // [U21ᵀ, I]: n rows, 2n = MS columns.
+        let mut rhs_buf = [[0.0f64; NS]; MS];
+        let mut lu = MatMut::new(&mut small[0]);
+        let mut rhs = MatMut::new(&mut rhs_buf);
         for j in 0..n {
             for i in 0..n {
                 lu[(i, j)] = z[(j, i)];
