@@ -85,27 +85,39 @@ impl Exoskeleton {
 
     /// M(q), symmetric positive definite.
     pub fn mass_matrix(&self, q: &Vec2) -> Mat2 {
-        let hc = self.h * libm::cos(q[1]);
+        self.mass_at(&Angles::of(q))
+    }
+
+    /// Coriolis and centrifugal vector C(q, q̇).
+    pub fn coriolis(&self, q: &Vec2, dq: &Vec2) -> Vec2 {
+        self.coriolis_at(&Angles::of(q), dq)
+    }
+
+    /// Gravity vector G(q).
+    pub fn gravity(&self, q: &Vec2) -> Vec2 {
+        self.gravity_at(&Angles::of(q))
+    }
+
+    fn mass_at(&self, t: &Angles) -> Mat2 {
+        let hc = self.h * t.c2;
         let m12 = -(self.m22 + hc);
         Matrix2::new(self.m11_const + 2.0 * hc, m12, m12, self.m22)
     }
 
     /// ∂M/∂θ2 (M does not depend on θ1).
-    fn mass_matrix_dtheta2(&self, q: &Vec2) -> Mat2 {
-        let hs = self.h * libm::sin(q[1]);
+    fn mass_dtheta2_at(&self, t: &Angles) -> Mat2 {
+        let hs = self.h * t.s2;
         Matrix2::new(-2.0 * hs, hs, hs, 0.0)
     }
 
-    /// Coriolis and centrifugal vector C(q, q̇).
-    pub fn coriolis(&self, q: &Vec2, dq: &Vec2) -> Vec2 {
-        let hs = self.h * libm::sin(q[1]);
+    fn coriolis_at(&self, t: &Angles, dq: &Vec2) -> Vec2 {
+        let hs = self.h * t.s2;
         Vector2::new(-hs * dq[1] * (2.0 * dq[0] - dq[1]), hs * dq[0] * dq[0])
     }
 
-    /// Gravity vector G(q).
-    pub fn gravity(&self, q: &Vec2) -> Vec2 {
-        let shank = self.g_shank * libm::sin(q[0] - q[1]);
-        Vector2::new(self.g_hip * libm::sin(q[0]) + shank, -shank)
+    fn gravity_at(&self, t: &Angles) -> Vec2 {
+        let shank = self.g_shank * t.s12;
+        Vector2::new(self.g_hip * t.s1 + shank, -shank)
     }
 
     /// M(q)⁻¹ by the 2×2 adjugate, refusing a determinant that is not safely positive.
@@ -122,14 +134,15 @@ impl Exoskeleton {
         if !(all_finite(q) && all_finite(dq) && all_finite(tau)) {
             return Err(ModelError::NonFinite);
         }
-        let m = self.mass_matrix(q);
-        let minv = self.inverse_mass(&m)?;
-        Ok(minv * (tau - self.coriolis(q, dq) - self.gravity(q)))
+        let t = Angles::of(q);
+        let minv = self.inverse_mass(&self.mass_at(&t))?;
+        Ok(minv * (tau - self.coriolis_at(&t, dq) - self.gravity_at(&t)))
     }
 
     /// Torques that produce the accelerations q̈: τ = M q̈ + C + G (the flatness relation).
     pub fn inverse_dynamics(&self, q: &Vec2, dq: &Vec2, ddq: &Vec2) -> Vec2 {
-        self.mass_matrix(q) * ddq + self.coriolis(q, dq) + self.gravity(q)
+        let t = Angles::of(q);
+        self.mass_at(&t) * ddq + self.coriolis_at(&t, dq) + self.gravity_at(&t)
     }
 
     /// Drift f(x) = [x2, f2, x4, f4] with [f2, f4] = −M⁻¹(C + G).
@@ -161,13 +174,13 @@ impl Exoskeleton {
         }
         let (q, dq) = split(x);
         let (w1, w2) = (dq[0], dq[1]);
-        let minv = self.inverse_mass(&self.mass_matrix(&q))?;
-        let ddq = minv * (u - self.coriolis(&q, &dq) - self.gravity(&q));
+        let t = Angles::of(&q);
+        let minv = self.inverse_mass(&self.mass_at(&t))?;
+        let ddq = minv * (u - self.coriolis_at(&t, &dq) - self.gravity_at(&t));
 
-        let (s2, c2) = (libm::sin(q[1]), libm::cos(q[1]));
-        let (hs, hc) = (self.h * s2, self.h * c2);
-        let c12 = self.g_shank * libm::cos(q[0] - q[1]);
-        let g_hip_c1 = self.g_hip * libm::cos(q[0]);
+        let (hs, hc) = (self.h * t.s2, self.h * t.c2);
+        let c12 = self.g_shank * t.c12;
+        let g_hip_c1 = self.g_hip * t.c1;
 
         // ∂(C + G)/∂xᵢ for xᵢ = θ1, θ̇1, θ2, θ̇2.
         let dn_dtheta1 = Vector2::new(g_hip_c1 + c12, -c12);
@@ -177,7 +190,7 @@ impl Exoskeleton {
 
         let col_theta1 = -(minv * dn_dtheta1);
         let col_omega1 = -(minv * dn_domega1);
-        let col_theta2 = -(minv * (dn_dtheta2 + self.mass_matrix_dtheta2(&q) * ddq));
+        let col_theta2 = -(minv * (dn_dtheta2 + self.mass_dtheta2_at(&t) * ddq));
         let col_omega2 = -(minv * dn_domega2);
 
         let mut a = Mat4::zeros();
@@ -196,10 +209,29 @@ impl Exoskeleton {
         let (q, dq) = split(x);
         let kinetic = 0.5 * dq.dot(&(self.mass_matrix(&q) * dq));
         let ExoParams { m1, m2, l1, l2, d1, d2, g, .. } = self.params;
-        let (c1, c12) = (libm::cos(q[0]), libm::cos(q[0] - q[1]));
+        let Angles { c1, c12, .. } = Angles::of(&q);
         let y1 = (l1 + l2) - d1 * c1;
         let y2 = (l1 + l2) - l1 * c1 - d2 * c12;
         kinetic + g * (m1 * y1 + m2 * y2)
+    }
+}
+
+/// The sines and cosines of θ1, θ2 and θ1 − θ2, each pair from one `sincos` (one argument
+/// reduction): every model term needs some of them, and a tick evaluates the model ~10 times.
+struct Angles {
+    s1: f64,
+    c1: f64,
+    s2: f64,
+    c2: f64,
+    s12: f64,
+    c12: f64,
+}
+
+impl Angles {
+    #[inline]
+    fn of(q: &Vec2) -> Self {
+        let ((s1, c1), (s2, c2), (s12, c12)) = (libm::sincos(q[0]), libm::sincos(q[1]), libm::sincos(q[0] - q[1]));
+        Self { s1, c1, s2, c2, s12, c12 }
     }
 }
 

@@ -123,7 +123,7 @@ impl Trajectory for Multisine<'_> {
         for (j, sines) in self.components.iter().enumerate() {
             for s in sines.iter() {
                 let w = 2.0 * core::f64::consts::PI * s.frequency_hz;
-                let (sin, cos) = (libm::sin(w * t + s.phase), libm::cos(w * t + s.phase));
+                let (sin, cos) = libm::sincos(w * t + s.phase);
                 p.q[j] += s.amplitude * sin;
                 p.dq[j] += s.amplitude * w * cos;
                 p.ddq[j] -= s.amplitude * w * w * sin;

@@ -53,34 +53,19 @@ pub(crate) fn scale<const LD: usize>(
     y: &mut MatMut<'_, LD>,
 ) -> f64 {
     let n = LD;
-    // y = |S||P|.
-    for j in 0..n {
-        for i in 0..n {
-            let mut v = 0.0;
-            for k in 0..n {
-                v += eq.s[(i, k)].abs() * p[(k, j)].abs();
-            }
-            y[(i, j)] = v;
-        }
-    }
-    // x = |A|ᵀ|P| (|Aᵀ||P| + |P||A| = x + xᵀ).
-    for j in 0..n {
-        for i in 0..n {
-            let mut v = 0.0;
-            for k in 0..n {
-                v += eq.a[(k, i)].abs() * p[(k, j)].abs();
-            }
-            x[(i, j)] = v;
-        }
-    }
+    let abs = |m: MatRef<'_, LD>| -> [[f64; LD]; LD] { core::array::from_fn(|j| core::array::from_fn(|i| m[(i, j)].abs())) };
+    let (abs_a_t, abs_s, abs_p) = (abs(eq.a), abs(eq.s), abs(p));
+    let abs_a_t: [[f64; LD]; LD] = core::array::from_fn(|j| core::array::from_fn(|i| abs_a_t[i][j]));
+    let (abs_a_t, abs_s, abs_p) = (MatRef::new(&abs_a_t), MatRef::new(&abs_s), MatRef::new(&abs_p));
+    // y = |S||P|, then x = |P| y = |P||S||P|.
+    dense::matmul(n, n, n, abs_s, abs_p, y);
+    dense::matmul(n, n, n, abs_p, y.rb(), x);
+    // y = |A|ᵀ|P| (|Aᵀ||P| + |P||A| = y + yᵀ).
+    dense::matmul(n, n, n, abs_a_t, abs_p, y);
     let mut ss = 0.0;
     for j in 0..n {
         for i in 0..n {
-            let mut z = 0.0;
-            for k in 0..n {
-                z += p[(i, k)].abs() * y[(k, j)];
-            }
-            let v = eq.q[(i, j)].abs() + x[(i, j)] + x[(j, i)] + z;
+            let v = eq.q[(i, j)].abs() + y[(i, j)] + y[(j, i)] + x[(i, j)];
             ss += v * v;
         }
     }
