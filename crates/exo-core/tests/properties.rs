@@ -3,7 +3,8 @@
 //!
 //! - Riccati: random H∞ data → `Ok` has a finite symmetric positive definite P, residual ≤ the
 //!   requested 1e-10 (recomputed here independently), A − SP Hurwitz (checked with nalgebra's
-//!   Schur), the same bits from the dynamic entry and the same P from a warm start; any NaN/±∞
+//!   Schur), the same bits from the dynamic entry and the same P from a warm start (to the
+//!   first-order forward-error bound); any NaN/±∞
 //!   → `NonFiniteInput`; r ≤ 0 or ρ ≤ 0 → `InvalidArgument`; arbitrary bit patterns → no panic
 //!   and a consistent status.
 //! - Model: physical-range inputs → finite dynamics and Jacobians, M ≻ 0; any input → no panic,
@@ -81,6 +82,25 @@ fn max_real_eigenvalue(m: &Mat4) -> f64 {
     }
 }
 
+/// The first-order forward-error scale of P for the Riccati equation, relative to ‖P‖:
+/// ‖L⁻¹‖₂ · ‖ |Q| + |Aᵀ||P| + |P||A| + |P||S||P| ‖_F / ‖P‖_F, with L(X) = FᵀX + XF the
+/// closed-loop Lyapunov operator (F = A − SP, ‖L⁻¹‖₂ = 1/σ_min(I ⊗ Fᵀ + Fᵀ ⊗ I)): a residual
+/// perturbation of a few ε in the componentwise sense moves P by up to ε times this. κ(P) alone
+/// underestimates it for a strongly non-normal F (proptest found ‖F‖ = 1.6e4 with
+/// eigenvalues −6…−10: ‖L⁻¹‖ = 6.7e4, and two P with exact residuals 2e-9 and 3e-9 that
+/// differ by 4e-9 relative).
+fn forward_error_scale(a: &Mat4, s: &Mat4, q: &Mat4, p: &Mat4) -> f64 {
+    let f = a - s * p;
+    let kron = |x: &Mat4, y: &Mat4| {
+        nalgebra::SMatrix::<f64, 16, 16>::from_fn(|i, j| x[(i / 4, j / 4)] * y[(i % 4, j % 4)])
+    };
+    let l = kron(&Mat4::identity(), &f.transpose()) + kron(&f.transpose(), &Mat4::identity());
+    let sigma_min = l.singular_values().min();
+    let (aa, pa, sa) = (a.abs(), p.abs(), s.abs());
+    let scale = (q.abs() + aa.transpose() * pa + pa * aa + pa * sa * pa).norm();
+    scale / (sigma_min * p.norm())
+}
+
 /// The solver settings of the properties: the residual bound tightened to 1e-10.
 fn tight() -> RiccatiSettings {
     RiccatiSettings { max_residual: 1e-10, ..RiccatiSettings::default() }
@@ -125,8 +145,13 @@ proptest! {
                     Ok(w) => {
                         prop_assert!(w.report.residual <= 1e-10 && w.report.max_real_closed_loop < 0.0);
                         let kappa = sol.report.max_eig_p / sol.report.min_eig_p;
+                        let sensitivity = forward_error_scale(&a, &s, &q, &p);
                         let diff = (w.p - p).abs().max() / p.abs().max();
-                        prop_assert!(diff <= 1e-12 * kappa.max(1e3), "warm P differs by {diff:e} (kappa {kappa:e}, {:?})", w.report.path);
+                        prop_assert!(
+                            diff <= (1e-12 * kappa.max(1e3)).max(1e-15 * sensitivity),
+                            "warm P differs by {diff:e} (kappa {kappa:e}, sensitivity {sensitivity:e}, {:?})",
+                            w.report.path
+                        );
                     }
                     Err(e) => prop_assert!(false, "cold Ok but warm {e:?}"),
                 }
