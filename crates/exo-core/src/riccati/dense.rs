@@ -40,6 +40,12 @@ impl<'a, const LD: usize, const NC: usize> MatMut<'a, LD, NC> {
     pub(crate) fn col_mut(&mut self, j: usize, r0: usize, r1: usize) -> &mut [f64] {
         &mut self.cols[j][r0..r1]
     }
+
+    /// Columns `c0..c1` (empty when out of range).
+    #[inline(always)]
+    pub(crate) fn columns_mut(&mut self, c0: usize, c1: usize) -> &mut [[f64; LD]] {
+        self.cols.get_mut(c0..c1).unwrap_or_default()
+    }
 }
 
 impl<const LD: usize, const NC: usize> Index<(usize, usize)> for MatRef<'_, LD, NC> {

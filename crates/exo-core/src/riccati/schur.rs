@@ -459,48 +459,20 @@ pub(crate) fn hqr<const LD: usize>(
                 } else if m > l {
                     h[(k, k - 1)] *= 1.0 - t1;
                 }
-                let v2 = v[1];
-                let t2 = t1 * v2;
+                // (I − τ v vᵀ) with v = [1, v₂(, v₃)] on rows/columns k.. of H and on Z.
                 if nr == 3 {
-                    let v3 = v[2];
-                    let t3 = t1 * v3;
-                    for j in k..=i2 {
-                        let sum = h[(k, j)] + v2 * h[(k + 1, j)] + v3 * h[(k + 2, j)];
-                        h[(k, j)] -= sum * t1;
-                        h[(k + 1, j)] -= sum * t2;
-                        h[(k + 2, j)] -= sum * t3;
-                    }
-                    for j in i1..=(k + 3).min(i) {
-                        let sum = h[(j, k)] + v2 * h[(j, k + 1)] + v3 * h[(j, k + 2)];
-                        h[(j, k)] -= sum * t1;
-                        h[(j, k + 1)] -= sum * t2;
-                        h[(j, k + 2)] -= sum * t3;
-                    }
+                    let v = [1.0, v[1], v[2]];
+                    reflect_left(h, &v, t1, k, k, i2 + 1);
+                    reflect_right(h, &v, t1, i1, (k + 3).min(i) + 1, k);
                     if let Some(z) = z.as_deref_mut() {
-                        for j in 0..n {
-                            let sum = z[(j, k)] + v2 * z[(j, k + 1)] + v3 * z[(j, k + 2)];
-                            z[(j, k)] -= sum * t1;
-                            z[(j, k + 1)] -= sum * t2;
-                            z[(j, k + 2)] -= sum * t3;
-                        }
+                        reflect_right(z, &v, t1, 0, n, k);
                     }
                 } else if nr == 2 {
-                    for j in k..=i2 {
-                        let sum = h[(k, j)] + v2 * h[(k + 1, j)];
-                        h[(k, j)] -= sum * t1;
-                        h[(k + 1, j)] -= sum * t2;
-                    }
-                    for j in i1..=i {
-                        let sum = h[(j, k)] + v2 * h[(j, k + 1)];
-                        h[(j, k)] -= sum * t1;
-                        h[(j, k + 1)] -= sum * t2;
-                    }
+                    let v = [1.0, v[1]];
+                    reflect_left(h, &v, t1, k, k, i2 + 1);
+                    reflect_right(h, &v, t1, i1, i + 1, k);
                     if let Some(z) = z.as_deref_mut() {
-                        for j in 0..n {
-                            let sum = z[(j, k)] + v2 * z[(j, k + 1)];
-                            z[(j, k)] -= sum * t1;
-                            z[(j, k + 1)] -= sum * t2;
-                        }
+                        reflect_right(z, &v, t1, 0, n, k);
                     }
                 }
             }
@@ -575,23 +547,55 @@ fn sylvester_swap(d: &[[f64; 4]; 4], n1: usize, n2: usize) -> [[f64; 2]; 2] {
     out
 }
 
-/// H = I − τ v vᵀ (v of length 3) applied from the left to rows r0..r0+3, columns c0..c1.
-fn reflect_left<const LD: usize>(t: &mut MatMut<'_, LD>, v: &[f64; 3], tau: f64, r0: usize, c0: usize, c1: usize) {
-    for j in c0..c1 {
-        let s = tau * (v[0] * t[(r0, j)] + v[1] * t[(r0 + 1, j)] + v[2] * t[(r0 + 2, j)]);
-        t[(r0, j)] -= s * v[0];
-        t[(r0 + 1, j)] -= s * v[1];
-        t[(r0 + 2, j)] -= s * v[2];
+/// H = I − τ v vᵀ (v of length R) applied from the left to rows r0..r0+R, columns c0..c1.
+/// Each column's R entries are one fixed-size chunk: no per-entry bounds check, and the R-loops
+/// unroll.
+#[inline(always)]
+fn reflect_left<const LD: usize, const R: usize>(
+    t: &mut MatMut<'_, LD>,
+    v: &[f64; R],
+    tau: f64,
+    r0: usize,
+    c0: usize,
+    c1: usize,
+) {
+    for col in t.columns_mut(c0, c1) {
+        let Some(x) = col.get_mut(r0..).and_then(|c| c.first_chunk_mut::<R>()) else { return };
+        let mut dot = 0.0;
+        for r in 0..R {
+            dot += v[r] * x[r];
+        }
+        let s = tau * dot;
+        for r in 0..R {
+            x[r] -= s * v[r];
+        }
     }
 }
 
-/// H = I − τ v vᵀ applied from the right to rows r0..r1, columns c0..c0+3.
-fn reflect_right<const LD: usize>(t: &mut MatMut<'_, LD>, v: &[f64; 3], tau: f64, r0: usize, r1: usize, c0: usize) {
+/// H = I − τ v vᵀ (v of length R) applied from the right to rows r0..r1, columns c0..c0+R:
+/// R whole columns, the row loop free of bounds checks.
+#[inline(always)]
+fn reflect_right<const LD: usize, const R: usize>(
+    t: &mut MatMut<'_, LD>,
+    v: &[f64; R],
+    tau: f64,
+    r0: usize,
+    r1: usize,
+    c0: usize,
+) {
+    let Some(cols) = t.columns_mut(c0, c0 + R).first_chunk_mut::<R>() else { return };
+    if r1 > LD {
+        return;
+    }
     for i in r0..r1 {
-        let s = tau * (v[0] * t[(i, c0)] + v[1] * t[(i, c0 + 1)] + v[2] * t[(i, c0 + 2)]);
-        t[(i, c0)] -= s * v[0];
-        t[(i, c0 + 1)] -= s * v[1];
-        t[(i, c0 + 2)] -= s * v[2];
+        let mut dot = 0.0;
+        for r in 0..R {
+            dot += v[r] * cols[r][i];
+        }
+        let s = tau * dot;
+        for r in 0..R {
+            cols[r][i] -= s * v[r];
+        }
     }
 }
 
