@@ -1,7 +1,11 @@
 //! Riccati solver timings at n = 4 on the exoskeleton Jacobian at a typical gait state.
 //!
 //! `cargo bench -p exo-core --bench riccati` prints the medians; the targets on the shared
-//! 2-core box are cold ≤ 3 µs and warm ≤ 0.7 µs.
+//! 2-core box are cold ≤ 3 µs and warm ≤ 0.7 µs. Variants: the default settings (refinement
+//! step and spectra in the report), `certificates` (spectra off: the controller's setting),
+//! `bare` (certificates and no refinement: the ordered Schur method alone), and the warm path
+//! from the previous sample's P or, as the controller does, from the extrapolation
+//! 2P(t − 1 ms) − P(t − 2 ms).
 
 use std::hint::black_box;
 
@@ -10,8 +14,9 @@ use exo_core::riccati::{self, RiccatiSettings};
 use exo_core::types::{Mat4, Vec2, Vec4};
 use exo_core::{ExoParams, Exoskeleton};
 
-/// (A, S, Q) at the state x of a gait-like trajectory, and the previous sample's P (1 ms earlier).
-fn problem() -> (Mat4, Mat4, Mat4, Mat4) {
+/// (A, S, Q) at the state x of a gait-like trajectory, the previous sample's P (1 ms earlier)
+/// and the extrapolation 2P(t − 1 ms) − P(t − 2 ms).
+fn problem() -> (Mat4, Mat4, Mat4, Mat4, Mat4) {
     let Ok(model) = Exoskeleton::new(ExoParams::adult_default()) else { unreachable!("default parameters") };
     let q = Mat4::from_diagonal(&Vec4::new(100.0, 1.0, 100.0, 1.0));
     let l = Mat4::identity();
@@ -24,43 +29,38 @@ fn problem() -> (Mat4, Mat4, Mat4, Mat4) {
         let Ok(s) = riccati::hinf_weight(&lin.b, 0.01, 5.0, &l) else { unreachable!("valid weight") };
         (lin.a, s)
     };
-    let (a_prev, s_prev) = lin(state(0.299));
+    let solve_at = |t: f64| {
+        let (a, s) = lin(state(t));
+        let Ok(sol) = riccati::solve(&a, &s, &q, &RiccatiSettings::default()) else { unreachable!("solvable") };
+        sol.p
+    };
+    let (p_before, p_prev) = (solve_at(0.298), solve_at(0.299));
     let (a, s) = lin(state(0.300));
-    let Ok(prev) = riccati::solve(&a_prev, &s_prev, &q, &RiccatiSettings::default()) else { unreachable!("solvable") };
-    (a, s, q, prev.p)
+    (a, s, q, p_prev, p_prev * 2.0 - p_before)
 }
 
 fn bench(c: &mut Criterion) {
-    let (a, s, q, p_prev) = problem();
-    let settings = RiccatiSettings::default();
+    let (a, s, q, p_prev, p_extrapolated) = problem();
+    let defaults = RiccatiSettings::default();
+    let certificates = RiccatiSettings { spectra: false, ..defaults };
+    let bare = RiccatiSettings { refine: false, ..certificates };
     let mut group = c.benchmark_group("riccati_n4");
-    group.bench_function("cold_schur", |b| {
-        b.iter(|| riccati::solve(black_box(&a), black_box(&s), black_box(&q), black_box(&settings)))
-    });
-    let no_refine = RiccatiSettings { refine: false, ..settings };
-    group.bench_function("cold_schur_no_refine", |b| {
-        b.iter(|| riccati::solve(black_box(&a), black_box(&s), black_box(&q), black_box(&no_refine)))
-    });
-    group.bench_function("warm_newton", |b| {
-        b.iter(|| {
-            riccati::solve_warm(black_box(&a), black_box(&s), black_box(&q), black_box(&p_prev), black_box(&settings))
-        })
-    });
-    let certificates = RiccatiSettings { spectra: false, ..settings };
-    group.bench_function("cold_schur_certificates", |b| {
-        b.iter(|| riccati::solve(black_box(&a), black_box(&s), black_box(&q), black_box(&certificates)))
-    });
-    group.bench_function("warm_newton_certificates", |b| {
-        b.iter(|| {
-            riccati::solve_warm(
-                black_box(&a),
-                black_box(&s),
-                black_box(&q),
-                black_box(&p_prev),
-                black_box(&certificates),
-            )
-        })
-    });
+    for (name, settings) in [("cold_schur", defaults), ("cold_schur_certificates", certificates), ("cold_schur_bare", bare)] {
+        group.bench_function(name, |b| {
+            b.iter(|| riccati::solve(black_box(&a), black_box(&s), black_box(&q), black_box(&settings)))
+        });
+    }
+    for (name, settings, guess) in [
+        ("warm_newton", defaults, p_prev),
+        ("warm_newton_certificates", certificates, p_prev),
+        ("warm_newton_extrapolated_certificates", certificates, p_extrapolated),
+    ] {
+        group.bench_function(name, |b| {
+            b.iter(|| {
+                riccati::solve_warm(black_box(&a), black_box(&s), black_box(&q), black_box(&guess), black_box(&settings))
+            })
+        });
+    }
     let mut p = [0.0; 16];
     group.bench_function("cold_schur_dyn_entry", |b| {
         b.iter(|| {
@@ -71,7 +71,7 @@ fn bench(c: &mut Criterion) {
                 black_box(q.as_slice()),
                 None,
                 &mut p,
-                &settings,
+                &defaults,
             )
         })
     });
