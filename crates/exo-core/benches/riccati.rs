@@ -45,7 +45,9 @@ fn bench(c: &mut Criterion) {
     let certificates = RiccatiSettings { spectra: false, ..defaults };
     let bare = RiccatiSettings { refine: false, ..certificates };
     let mut group = c.benchmark_group("riccati_n4");
-    for (name, settings) in [("cold_schur", defaults), ("cold_schur_certificates", certificates), ("cold_schur_bare", bare)] {
+    for (name, settings) in
+        [("cold_schur", defaults), ("cold_schur_certificates", certificates), ("cold_schur_bare", bare)]
+    {
         group.bench_function(name, |b| {
             b.iter(|| riccati::solve(black_box(&a), black_box(&s), black_box(&q), black_box(&settings)))
         });
@@ -57,7 +59,13 @@ fn bench(c: &mut Criterion) {
     ] {
         group.bench_function(name, |b| {
             b.iter(|| {
-                riccati::solve_warm(black_box(&a), black_box(&s), black_box(&q), black_box(&guess), black_box(&settings))
+                riccati::solve_warm(
+                    black_box(&a),
+                    black_box(&s),
+                    black_box(&q),
+                    black_box(&guess),
+                    black_box(&settings),
+                )
             })
         });
     }

@@ -288,8 +288,7 @@ impl JointController for HinfController {
         }
         let guess = self.last.p * 2.0 - self.before;
         self.before = self.last.p;
-        let (status, path) = match Self::solve_at(&self.model, &self.settings, x_hat, &self.u_prev, Some(&guess))
-        {
+        let (status, path) = match Self::solve_at(&self.model, &self.settings, x_hat, &self.u_prev, Some(&guess)) {
             Ok(point) => {
                 self.last = point;
                 (ControlStatus::Ok, path_code(Some(point.report.path)))

@@ -91,9 +91,8 @@ fn max_real_eigenvalue(m: &Mat4) -> f64 {
 /// differ by 4e-9 relative).
 fn forward_error_scale(a: &Mat4, s: &Mat4, q: &Mat4, p: &Mat4) -> f64 {
     let f = a - s * p;
-    let kron = |x: &Mat4, y: &Mat4| {
-        nalgebra::SMatrix::<f64, 16, 16>::from_fn(|i, j| x[(i / 4, j / 4)] * y[(i % 4, j % 4)])
-    };
+    let kron =
+        |x: &Mat4, y: &Mat4| nalgebra::SMatrix::<f64, 16, 16>::from_fn(|i, j| x[(i / 4, j / 4)] * y[(i % 4, j % 4)]);
     let l = kron(&Mat4::identity(), &f.transpose()) + kron(&f.transpose(), &Mat4::identity());
     let sigma_min = l.singular_values().min();
     let (aa, pa, sa) = (a.abs(), p.abs(), s.abs());

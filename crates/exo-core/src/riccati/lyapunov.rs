@@ -157,7 +157,11 @@ const PACKED: [[usize; KRONECKER_MAX_ORDER]; KRONECKER_MAX_ORDER] =
 /// order a compile-time constant, so every loop below has constant bounds). The system is
 /// stored by columns (`k[col][row]`, the right-hand side as column `KDIM`), so that each
 /// elimination update runs down a contiguous column.
-fn kronecker<const LD: usize>(f: MatRef<'_, LD>, c: MatRef<'_, LD>, x: &mut MatMut<'_, LD>) -> Result<(), LyapunovError> {
+fn kronecker<const LD: usize>(
+    f: MatRef<'_, LD>,
+    c: MatRef<'_, LD>,
+    x: &mut MatMut<'_, LD>,
+) -> Result<(), LyapunovError> {
     let n = LD.min(KRONECKER_MAX_ORDER);
     let dim = n * (n + 1) / 2;
     // Row (i, j), i ≤ j: Σ_l F_li x_lj + Σ_l x_il F_lj = C_ij.

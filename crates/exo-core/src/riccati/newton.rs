@@ -53,7 +53,8 @@ pub(crate) fn scale<const LD: usize>(
     y: &mut MatMut<'_, LD>,
 ) -> f64 {
     let n = LD;
-    let abs = |m: MatRef<'_, LD>| -> [[f64; LD]; LD] { core::array::from_fn(|j| core::array::from_fn(|i| m[(i, j)].abs())) };
+    let abs =
+        |m: MatRef<'_, LD>| -> [[f64; LD]; LD] { core::array::from_fn(|j| core::array::from_fn(|i| m[(i, j)].abs())) };
     let (abs_a_t, abs_s, abs_p) = (abs(eq.a), abs(eq.s), abs(p));
     let abs_a_t: [[f64; LD]; LD] = core::array::from_fn(|j| core::array::from_fn(|i| abs_a_t[i][j]));
     let (abs_a_t, abs_s, abs_p) = (MatRef::new(&abs_a_t), MatRef::new(&abs_s), MatRef::new(&abs_p));
