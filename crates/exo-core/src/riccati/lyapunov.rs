@@ -219,6 +219,7 @@ fn kronecker<const LD: usize>(
 /// Gaussian elimination with partial pivoting on pivot column `COL` of the column-stored
 /// system `k` (order `dim`, right-hand side in column `KDIM`); nothing when COL ≥ dim.
 #[inline(always)]
+#[allow(clippy::needless_range_loop)] // index loops with constant bounds: these unroll, iterators did not
 fn eliminate<const COL: usize>(k: &mut [[f64; KDIM]; KDIM + 1], dim: usize, tiny: f64) -> Result<(), LyapunovError> {
     if COL >= dim {
         return Ok(());

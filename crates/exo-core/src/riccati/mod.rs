@@ -554,7 +554,7 @@ fn solve_dyn_in<const NS: usize, const MS: usize>(
         a: MatRef::new(&ab),
         s: MatRef::new(&sb),
         q: MatRef::new(&qb),
-        warm: wb.as_ref().map(|w| MatRef::new(w)),
+        warm: wb.as_ref().map(MatRef::new),
     };
     let report = solver::solve(&inputs, &mut MatMut::new(&mut pb), &mut work, settings)?;
     for (j, col) in pb.iter().enumerate() {

@@ -388,11 +388,8 @@ pub(crate) fn residual_norm_accurate<const LD: usize>(
         }
     }
     let sw = Split::<LD>::of(|i, j| w_hi[(i, j)]);
-    let (neg_pc, neg_ph, neg_pl): ([[f64; LD]; LD], [[f64; LD]; LD], [[f64; LD]; LD]) = (
-        core::array::from_fn(|k| core::array::from_fn(|i| -pc[k][i])),
-        core::array::from_fn(|k| core::array::from_fn(|i| -sp.hi[k][i])),
-        core::array::from_fn(|k| core::array::from_fn(|i| -sp.lo[k][i])),
-    );
+    let negated = |m: &[[f64; LD]; LD]| -> [[f64; LD]; LD] { core::array::from_fn(|k| m[k].map(|x| -x)) };
+    let (neg_pc, neg_ph, neg_pl) = (negated(&pc), negated(&sp.hi), negated(&sp.lo));
     // R[:, j] = Q[:, j] + Σ_k (Aᵀ[:, k] P_kj + P[:, k] A_kj − P[:, k] W_kj), W = W_hi + W_lo.
     let mut ss = 0.0;
     for j in 0..n {
@@ -402,8 +399,8 @@ pub(crate) fn residual_norm_accurate<const LD: usize>(
             acc.add_scaled(&pc[k], &sp.hi[k], &sp.lo[k], eq.a[(k, j)], (sa.hi[j][k], sa.lo[j][k]));
             acc.add_scaled(&neg_pc[k], &neg_ph[k], &neg_pl[k], w_hi[(k, j)], (sw.hi[j][k], sw.lo[j][k]));
             let w = w_lo[(k, j)];
-            for i in 0..n {
-                acc.lo[i] -= pc[k][i] * w;
+            for (lo, x) in acc.lo.iter_mut().zip(&pc[k]) {
+                *lo -= x * w;
             }
         }
         // The upper triangle, mirrored (R is symmetric).

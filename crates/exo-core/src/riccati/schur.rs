@@ -575,6 +575,7 @@ fn reflect_left<const LD: usize, const R: usize>(
 /// H = I − τ v vᵀ (v of length R) applied from the right to rows r0..r1, columns c0..c0+R:
 /// R whole columns, the row loop free of bounds checks.
 #[inline(always)]
+#[allow(clippy::needless_range_loop)] // the row index runs across the R columns at once
 fn reflect_right<const LD: usize, const R: usize>(
     t: &mut MatMut<'_, LD>,
     v: &[f64; R],
