@@ -356,9 +356,11 @@ impl<const LD: usize> Column<LD> {
 /// R(P) = AᵀP + PA + Q − PSP evaluated in double-double arithmetic and rounded to double,
 /// into `r`; returns ‖R‖_F. The residual of a solution at the rounding level of the plain
 /// evaluation is mostly rounding noise (ε·|P||S||P| can dwarf the true residual); Newton's
-/// refinement step needs the true one. `w_hi`, `w_lo` are scratch (the double-double S P).
-/// Each factor is split once (Dekker), not once per product; every product is a column times
-/// a scalar, R column by column, so that the lanes vectorize.
+/// refinement step needs the true one. `w_hi`, `w_lo` are scratch (on return the
+/// double-double S P). As [`residual_norm`], in the form R = MᵀP + PM + Q with
+/// M = A − ½SP (exact for symmetric S, P): two double-double products, W = SP and X = PM.
+/// Each factor is split once (Dekker), not once per product; every product is a column
+/// times a scalar, column by column, so that the lanes are independent.
 pub(crate) fn residual_norm_accurate<const LD: usize>(
     eq: &Equation<'_, LD>,
     p: MatRef<'_, LD>,
@@ -367,19 +369,15 @@ pub(crate) fn residual_norm_accurate<const LD: usize>(
     w_lo: &mut MatMut<'_, LD>,
 ) -> f64 {
     let n = LD;
-    let column = |m: MatRef<'_, LD>, j: usize| -> [f64; LD] { core::array::from_fn(|i| m[(i, j)]) };
-    let (sp, ss_) = (Split::<LD>::of(|i, j| p[(i, j)]), Split::<LD>::of(|i, j| eq.s[(i, j)]));
-    // Aᵀ by columns: column k of Aᵀ is row k of A.
-    let at: [[f64; LD]; LD] = core::array::from_fn(|k| core::array::from_fn(|i| eq.a[(k, i)]));
-    let sat = Split::<LD>::of(|i, k| at[k][i]);
-    let sa = Split::<LD>::of(|i, j| eq.a[(i, j)]);
-    let (pc, sc): ([[f64; LD]; LD], [[f64; LD]; LD]) =
-        (core::array::from_fn(|k| column(p, k)), core::array::from_fn(|k| column(eq.s, k)));
+    let columns =
+        |m: MatRef<'_, LD>| -> [[f64; LD]; LD] { core::array::from_fn(|j| core::array::from_fn(|i| m[(i, j)])) };
+    let (pc, sc) = (columns(p), columns(eq.s));
+    let (sp, ss_) = (Split::<LD>::of(|i, j| pc[j][i]), Split::<LD>::of(|i, j| sc[j][i]));
     // W = S P in double-double: W[:, j] = Σ_k S[:, k] P_kj.
     for j in 0..n {
         let mut acc = Column::<LD> { hi: [0.0; LD], lo: [0.0; LD] };
         for k in 0..n {
-            acc.add_scaled(&sc[k], &ss_.hi[k], &ss_.lo[k], p[(k, j)], (sp.hi[j][k], sp.lo[j][k]));
+            acc.add_scaled(&sc[k], &ss_.hi[k], &ss_.lo[k], pc[j][k], (sp.hi[j][k], sp.lo[j][k]));
         }
         for i in 0..n {
             let (hi, lo) = dd::two_sum(acc.hi[i], acc.lo[i]);
@@ -387,25 +385,38 @@ pub(crate) fn residual_norm_accurate<const LD: usize>(
             w_lo[(i, j)] = lo;
         }
     }
-    let sw = Split::<LD>::of(|i, j| w_hi[(i, j)]);
-    let negated = |m: &[[f64; LD]; LD]| -> [[f64; LD]; LD] { core::array::from_fn(|k| m[k].map(|x| -x)) };
-    let (neg_pc, neg_ph, neg_pl) = (negated(&pc), negated(&sp.hi), negated(&sp.lo));
-    // R[:, j] = Q[:, j] + Σ_k (Aᵀ[:, k] P_kj + P[:, k] A_kj − P[:, k] W_kj), W = W_hi + W_lo.
-    let mut ss = 0.0;
+    // M = A − ½W in double-double (halving is exact).
+    let mut m_hi = [[0.0f64; LD]; LD];
+    let mut m_lo = [[0.0f64; LD]; LD];
     for j in 0..n {
-        let mut acc = Column::<LD> { hi: column(eq.q, j), lo: [0.0; LD] };
+        for i in 0..n {
+            let (hi, lo) = dd::two_sum(eq.a[(i, j)], -0.5 * w_hi[(i, j)]);
+            m_hi[j][i] = hi;
+            m_lo[j][i] = lo - 0.5 * w_lo[(i, j)];
+        }
+    }
+    let sm = Split::<LD>::of(|i, j| m_hi[j][i]);
+    // X = P M: X[:, j] = Σ_k P[:, k] M_kj, M = M_hi + M_lo.
+    let mut x_hi = [[0.0f64; LD]; LD];
+    let mut x_lo = [[0.0f64; LD]; LD];
+    for j in 0..n {
+        let mut acc = Column::<LD> { hi: [0.0; LD], lo: [0.0; LD] };
         for k in 0..n {
-            acc.add_scaled(&at[k], &sat.hi[k], &sat.lo[k], p[(k, j)], (sp.hi[j][k], sp.lo[j][k]));
-            acc.add_scaled(&pc[k], &sp.hi[k], &sp.lo[k], eq.a[(k, j)], (sa.hi[j][k], sa.lo[j][k]));
-            acc.add_scaled(&neg_pc[k], &neg_ph[k], &neg_pl[k], w_hi[(k, j)], (sw.hi[j][k], sw.lo[j][k]));
-            let w = w_lo[(k, j)];
+            acc.add_scaled(&pc[k], &sp.hi[k], &sp.lo[k], m_hi[j][k], (sm.hi[j][k], sm.lo[j][k]));
+            let w = m_lo[j][k];
             for (lo, x) in acc.lo.iter_mut().zip(&pc[k]) {
-                *lo -= x * w;
+                *lo += x * w;
             }
         }
-        // The upper triangle, mirrored (R is symmetric).
+        (x_hi[j], x_lo[j]) = (acc.hi, acc.lo);
+    }
+    // R = X + Xᵀ + Q, the upper triangle mirrored.
+    let mut ss = 0.0;
+    for j in 0..n {
         for i in 0..=j {
-            let (v, _) = dd::two_sum(acc.hi[i], acc.lo[i]);
+            let (s1, e1) = dd::two_sum(x_hi[j][i], x_hi[i][j]);
+            let (s2, e2) = dd::two_sum(s1, eq.q[(i, j)]);
+            let (v, _) = dd::two_sum(s2, e1 + e2 + x_lo[j][i] + x_lo[i][j]);
             r[(i, j)] = v;
             r[(j, i)] = v;
             ss += if i == j { v * v } else { 2.0 * v * v };
