@@ -4,6 +4,7 @@ sampled-data check, typed errors, and the baseline laws against their NumPy form
 from __future__ import annotations
 
 import json
+import math
 import warnings
 
 import numpy as np
@@ -56,7 +57,13 @@ def test_update_tracks_the_warm_path_and_reports(leg):
     report = c.report
     assert report["path"] in {"Warm", "Schur", "SchurRefined", "WarmFallbackToSchur", "WarmFallbackToSchurRefined"}
     assert report["residual"] < 1e-12
-    assert report["min_eig_p"] > 0 and report["max_real_closed_loop"] < 0
+    # The controller accepts P on certificates (Cholesky, Routh–Hurwitz): the spectral fields
+    # are NaN, and the properties they would show hold.
+    assert math.isnan(report["min_eig_p"]) and math.isnan(report["max_real_closed_loop"])
+    A, B = leg.jacobians(x, np.zeros(2))
+    S = (2 / 0.01) * B @ B.T - np.eye(4) / 8.0**2
+    assert np.linalg.eigvalsh(c.P).min() > 0
+    assert np.linalg.eigvals(A - S @ c.P).real.max() < 0
     # The torque is the feedforward of the static reference minus K e.
     e = x - np.array([0.25, 0.0, 0.45, 0.0])
     expected = leg.gravity([0.25, 0.45]) - c.K @ e

@@ -54,34 +54,45 @@ fn benches(c: &mut Criterion) {
     let mut warm = HinfController::new(m, controller_settings()).expect("controller");
     warm.update(&x, &reference);
     c.bench_function("controller/update_warm", |b| b.iter(|| warm.update(black_box(&x), &reference)));
+    // The cold path as the controller meets it: the warm start rejected (no Newton result can
+    // reach a residual of 0), then the ordered Schur method.
     let cold_settings = HinfSettings {
-        riccati: exo_core::riccati::RiccatiSettings { max_newton_steps: 0, ..Default::default() },
+        riccati: exo_core::riccati::RiccatiSettings {
+            warm_tol: 0.0,
+            max_newton_steps: 1,
+            ..controller_settings().riccati
+        },
         ..controller_settings()
     };
     let mut cold = HinfController::new(m, cold_settings).expect("controller");
     c.bench_function("controller/update_cold", |b| b.iter(|| cold.update(black_box(&x), &reference)));
 
     let gait = Multisine::new(Vec2::new(0.2, 0.5), [&HIP, &KNEE]).expect("reference");
-    let mut tick = ExoController::new(m, gait);
-    tick.configure(&LifecycleSettings {
-        update_rate_hz: 1.0 / DT,
-        controller: controller_settings(),
-        filter: filter_settings(),
-        filter_substeps: 2,
-        filter_p0: Mat4::identity() * 1e-4,
-    })
-    .expect("configure");
-    tick.activate(&gait.at(0.0).state()).expect("activate");
-    let mut command = EffortCommand::default();
-    let mut k = 0usize;
-    c.bench_function("tick/filter+controller (gait, warm)", |b| {
-        b.iter(|| {
-            let t = k as f64 * DT;
-            k += 1;
-            let q = gait.at(t).q;
-            tick.update(t, DT, &JointMeasurement { hip_position: q[0], knee_position: q[1] }, &mut command)
+    for (name, controller) in [
+        ("tick/filter+controller (gait, warm)", controller_settings()),
+        ("tick/filter+controller (gait, cold)", cold_settings),
+    ] {
+        let mut tick = ExoController::new(m, gait);
+        tick.configure(&LifecycleSettings {
+            update_rate_hz: 1.0 / DT,
+            controller,
+            filter: filter_settings(),
+            filter_substeps: 2,
+            filter_p0: Mat4::identity() * 1e-4,
         })
-    });
+        .expect("configure");
+        tick.activate(&gait.at(0.0).state()).expect("activate");
+        let mut command = EffortCommand::default();
+        let mut k = 0usize;
+        c.bench_function(name, |b| {
+            b.iter(|| {
+                let t = k as f64 * DT;
+                k += 1;
+                let q = gait.at(t).q;
+                tick.update(t, DT, &JointMeasurement { hip_position: q[0], knee_position: q[1] }, &mut command)
+            })
+        });
+    }
     worst_case(m, gait);
 }
 

@@ -3,7 +3,7 @@
 //! that lists them.
 
 use exo_core::baselines::{ComputedTorque, LqrOnce, PdGravity, SlidingMode, TorqueLimit};
-use exo_core::control::{JointController, RefPoint};
+use exo_core::control::{Command, JointController, RefPoint};
 use exo_core::hinf::{ConfigError, HinfController, HinfSettings, Mode, SampledCheck};
 use exo_core::types::{Mat4, Vec2, Vec4};
 use numpy::{PyArray1, PyArray2};
@@ -296,14 +296,30 @@ pub struct PyBaseline {
     dt: f64,
 }
 
+impl Baseline {
+    fn controller(&mut self) -> &mut dyn JointController {
+        match self {
+            Self::PdGravity(c) => c,
+            Self::ComputedTorque(c) => c,
+            Self::SlidingMode(c) => c,
+            Self::LqrOnce(c) => c,
+        }
+    }
+}
+
+// The baselines keep the trait's defaults for `measurement` and `safety_flags`.
+impl JointController for Baseline {
+    fn reset(&mut self, x0: &Vec4) {
+        self.controller().reset(x0);
+    }
+    fn update(&mut self, x_hat: &Vec4, reference: &RefPoint) -> Command {
+        self.controller().update(x_hat, reference)
+    }
+}
+
 impl ControllerHandle for PyBaseline {
     fn fresh(&self) -> Box<dyn JointController + Send> {
-        match self.inner {
-            Baseline::PdGravity(c) => Box::new(c),
-            Baseline::ComputedTorque(c) => Box::new(c),
-            Baseline::SlidingMode(c) => Box::new(c),
-            Baseline::LqrOnce(c) => Box::new(c),
-        }
+        Box::new(self.inner)
     }
     fn dt(&self) -> f64 {
         self.dt
@@ -350,7 +366,8 @@ impl PyBaseline {
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let x: Vec4 = fixed(x_hat, "x_hat")?;
         let reference = reference_point(q_d, dq_d, ddq_d)?;
-        Ok(vector_out(py, &self.fresh().update(&x, &reference).torque))
+        let mut controller = self.inner;
+        Ok(vector_out(py, &controller.update(&x, &reference).torque))
     }
 
     #[getter]
