@@ -19,8 +19,11 @@ $(VENV)/.installed: $(SOURCES)
 reproduce: $(VENV)/.installed
 	$(VENV)/bin/exohinf reproduce --out $(OUT)
 
+# stubtest: the hand-written stubs python/exohinf/_exohinf.pyi against the built extension
+# (seconds; before the long pytest run).
 test: $(VENV)/.installed
 	cargo test --workspace --release
+	$(PY) -m mypy.stubtest exohinf._exohinf
 	$(PY) -m pytest
 
 # The full comparison report (500 Monte Carlo plants per condition; long on 2 cores).
