@@ -238,41 +238,26 @@ pub(crate) fn hessenberg<const LD: usize>(n: usize, h: &mut MatMut<'_, LD>, mut 
     for k in 0..n.saturating_sub(2) {
         let mut alpha = h[(k + 1, k)];
         let tau = larfg(&mut alpha, h.col_mut(k, k + 2, n));
-        h[(k + 1, k)] = 1.0;
         if tau != 0.0 {
-            // Left: H[k+1.., k+1..] ← (I − τ v vᵀ) H[k+1.., k+1..].
+            // v = [1, h[k+2.., k]]: H[k+1.., k+1..] from the left, H[.., k+1..] and Z[.., k+1..]
+            // from the right.
+            let mut v = [0.0f64; LD];
+            v[0] = 1.0;
+            for i in k + 2..n {
+                v[i - k - 1] = h[(i, k)];
+            }
+            let v = &v[..n - k - 1];
             for j in k + 1..n {
-                let mut s = 0.0;
-                for i in k + 1..n {
-                    s += h[(i, k)] * h[(i, j)];
-                }
-                s *= tau;
-                for i in k + 1..n {
-                    h[(i, j)] -= s * h[(i, k)];
+                let col = h.col_mut(j, k + 1, n);
+                let dot: f64 = col.iter().zip(v).map(|(x, y)| x * y).sum();
+                let s = tau * dot;
+                for (x, y) in col.iter_mut().zip(v) {
+                    *x -= s * y;
                 }
             }
-            // Right: H[.., k+1..] ← H[.., k+1..] (I − τ v vᵀ).
-            for i in 0..n {
-                let mut s = 0.0;
-                for l in k + 1..n {
-                    s += h[(i, l)] * h[(l, k)];
-                }
-                s *= tau;
-                for l in k + 1..n {
-                    h[(i, l)] -= s * h[(l, k)];
-                }
-            }
+            reflect_right_axpy(h, v, tau, 0, n, k + 1);
             if let Some(z) = z.as_deref_mut() {
-                for i in 0..n {
-                    let mut s = 0.0;
-                    for l in k + 1..n {
-                        s += z[(i, l)] * h[(l, k)];
-                    }
-                    s *= tau;
-                    for l in k + 1..n {
-                        z[(i, l)] -= s * h[(l, k)];
-                    }
-                }
+                reflect_right_axpy(z, v, tau, 0, n, k + 1);
             }
         }
         h[(k + 1, k)] = alpha;
@@ -596,6 +581,30 @@ fn reflect_right<const LD: usize, const R: usize>(
         let s = tau * dot;
         for r in 0..R {
             cols[r][i] -= s * v[r];
+        }
+    }
+}
+
+/// H = I − τ v vᵀ applied from the right to rows r0..r1, columns c0..c0+len(v), in column
+/// (axpy) form — w = H[r0..r1, cols] v, then H[:, c] −= (τ w) v_c — so that every loop runs
+/// down a contiguous column: the Hessenberg reduction's long reflectors.
+fn reflect_right_axpy<const LD: usize>(t: &mut MatMut<'_, LD>, v: &[f64], tau: f64, r0: usize, r1: usize, c0: usize) {
+    if r0 >= r1 || r1 > LD {
+        return;
+    }
+    let cols = t.columns_mut(c0, c0 + v.len());
+    let mut w = [0.0f64; LD];
+    for (col, vc) in cols.iter().zip(v) {
+        for (wi, x) in w[r0..r1].iter_mut().zip(&col[r0..r1]) {
+            *wi += x * vc;
+        }
+    }
+    for wi in w[r0..r1].iter_mut() {
+        *wi *= tau;
+    }
+    for (col, vc) in cols.iter_mut().zip(v) {
+        for (x, wi) in col[r0..r1].iter_mut().zip(&w[r0..r1]) {
+            *x -= wi * vc;
         }
     }
 }
