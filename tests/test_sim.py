@@ -157,7 +157,12 @@ def test_metrics_on_an_equilibrium_run(leg: exohinf.Exoskeleton) -> None:
 
 
 def test_metrics_integrals_match_numpy(leg: exohinf.Exoskeleton, pd: exohinf.PdGravityController) -> None:
-    d = exohinf.Disturbance.step([3.0, -1.0], 0.2) + exohinf.Disturbance.noise(0.5, 5.0)
+    parts = [exohinf.Disturbance.step([3.0, -1.0], 0.2), exohinf.Disturbance.noise(0.5, 5.0)]
+    d = parts[0] + parts[1]
+    # sum() starts from 0: the same composite disturbance.
+    assert repr(sum(parts)) == repr(d)
+    with pytest.raises(TypeError):
+        1 + parts[0]  # type: ignore[operator]
     run = exohinf.simulate(leg, pd, scenarios.setpoint1().reference, 1.5, disturbance=d, seed=2)
     m = run.metrics()
     e = run.x - run.x_ref

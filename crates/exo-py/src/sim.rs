@@ -345,6 +345,15 @@ impl PyDisturbance {
         Self(self.0.clone() + other.0.clone())
     }
 
+    /// `0 + d` is `d`, so that `sum(disturbances)` adds them up; anything else on the left is
+    /// not a disturbance sum (NotImplemented: Python raises the TypeError).
+    fn __radd__<'py>(&self, py: Python<'py>, other: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        match other.extract::<i64>() {
+            Ok(0) => Ok(Bound::new(py, Self(self.0.clone()))?.into_any()),
+            _ => Ok(py.NotImplemented().into_bound(py)),
+        }
+    }
+
     fn __repr__(&self) -> String {
         format!("Disturbance({:?})", self.0)
     }
