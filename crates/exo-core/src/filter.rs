@@ -103,7 +103,7 @@ pub(crate) fn psd(m: &Mat4, field: &'static str) -> Result<Mat4, ParamError> {
 fn pd2(m: &Mat2, field: &'static str) -> Result<Mat2, ParamError> {
     let s = symmetric(m, field)?;
     let (mean, det) = (0.5 * (s[(0, 0)] + s[(1, 1)]), s.determinant());
-    let lowest = mean - libm::sqrt((mean * mean - det).max(0.0));
+    let lowest = mean - crate::float::sqrt((mean * mean - det).max(0.0));
     if lowest > 0.0 && Cholesky::new(s).is_some() {
         Ok(s)
     } else {

@@ -76,7 +76,7 @@ impl<const LD: usize, const NC: usize> IndexMut<(usize, usize)> for MatMut<'_, L
 pub(crate) fn hypot(a: f64, b: f64) -> f64 {
     let s = a * a + b * b;
     if s < 1e300 && s > 1e-290 {
-        libm::sqrt(s)
+        crate::float::sqrt(s)
     } else {
         libm::hypot(a, b)
     }
@@ -173,7 +173,7 @@ pub(crate) fn frobenius<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_,
             s += a[(i, j)] * a[(i, j)];
         }
     }
-    libm::sqrt(s)
+    crate::float::sqrt(s)
 }
 
 /// Whether every entry of the leading `rows × cols` block is finite.
@@ -366,7 +366,7 @@ pub(crate) fn symmetric_eigenvalues<const LD: usize>(
             e[k] = alpha;
             continue;
         }
-        let norm = libm::sqrt(alpha * alpha + sigma);
+        let norm = crate::float::sqrt(alpha * alpha + sigma);
         let beta = if alpha <= 0.0 { norm } else { -norm };
         let v0 = alpha - beta;
         a[(k + 1, k)] = v0;

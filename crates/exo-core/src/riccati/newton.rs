@@ -70,7 +70,7 @@ pub(crate) fn scale<const LD: usize>(
             ss += v * v;
         }
     }
-    libm::sqrt(ss)
+    crate::float::sqrt(ss)
 }
 
 /// Scratch of [`residual`]: S P and the closed loop.
@@ -113,7 +113,7 @@ pub(crate) fn residual_norm<const LD: usize>(
             w.ac[(i, j)] = eq.a[(i, j)] - w.sp[(i, j)];
         }
     }
-    libm::sqrt(ss)
+    crate::float::sqrt(ss)
 }
 
 /// The relative residual ‖R(P)‖_F / max([`scale`], MIN_POSITIVE), with R and A − SP left in
@@ -266,7 +266,7 @@ fn term_scale<const LD: usize>(
             ss += v * v;
         }
     }
-    eq.norm_q + libm::sqrt(ss) + psp
+    eq.norm_q + crate::float::sqrt(ss) + psp
 }
 
 /// As [`residual_norm`] (R into `w.r`, A − SP into `w.ac`, returns ‖R‖_F) with R evaluated in
@@ -422,5 +422,5 @@ pub(crate) fn residual_norm_accurate<const LD: usize>(
             ss += if i == j { v * v } else { 2.0 * v * v };
         }
     }
-    libm::sqrt(ss)
+    crate::float::sqrt(ss)
 }

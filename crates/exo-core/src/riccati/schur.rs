@@ -73,7 +73,7 @@ fn scaled_norm(alpha: f64, x: &[f64]) -> f64 {
         let r = v / big;
         s += r * r;
     }
-    big * libm::sqrt(s)
+    big * crate::float::sqrt(s)
 }
 
 /// Householder reflector (LAPACK dlarfg): given α and x, finds β, τ and v = [1, v₂…] with
@@ -87,11 +87,11 @@ pub(crate) fn larfg(alpha: &mut f64, x: &mut [f64]) -> f64 {
     }
     let a = *alpha;
     let (s, safe) = sum_squares(a, x);
-    let norm = if safe { libm::sqrt(s) } else { scaled_norm(a, x) };
+    let norm = if safe { crate::float::sqrt(s) } else { scaled_norm(a, x) };
     if !(norm > 0.0) || !norm.is_finite() {
         return 0.0;
     }
-    let beta = -libm::copysign(norm, a);
+    let beta = -f64::copysign(norm, a);
     // One division: with w = 1/(β(α − β)), τ = (β − α)/β = −(α − β)² w and 1/(α − β) = β w.
     let amb = a - beta;
     let w = 1.0 / (beta * amb);
@@ -134,19 +134,19 @@ pub(crate) fn lanv2(a: f64, b: f64, c: f64, d: f64) -> Lanv2 {
         core::mem::swap(&mut a, &mut d);
         b = -c;
         c = 0.0;
-    } else if a - d == 0.0 && libm::copysign(1.0, b) != libm::copysign(1.0, c) {
+    } else if a - d == 0.0 && f64::copysign(1.0, b) != f64::copysign(1.0, c) {
         cs = 1.0;
         sn = 0.0;
     } else {
         let mut temp = a - d;
         let mut p = 0.5 * temp;
         let bcmax = b.abs().max(c.abs());
-        let bcmis = b.abs().min(c.abs()) * libm::copysign(1.0, b) * libm::copysign(1.0, c);
+        let bcmis = b.abs().min(c.abs()) * f64::copysign(1.0, b) * f64::copysign(1.0, c);
         let mut scale = p.abs().max(bcmax);
         let mut z = (p / scale) * p + (bcmax / scale) * bcmis;
         if z >= MULTPL * EPS {
             // Real eigenvalues.
-            z = p + libm::copysign(libm::sqrt(scale) * libm::sqrt(z), p);
+            z = p + f64::copysign(crate::float::sqrt(scale) * crate::float::sqrt(z), p);
             a = d + z;
             d -= (bcmax / z) * bcmis;
             let tau = hypot(c, z);
@@ -179,8 +179,8 @@ pub(crate) fn lanv2(a: f64, b: f64, c: f64, d: f64) -> Lanv2 {
             }
             p = 0.5 * temp;
             let mut tau = hypot(sigma, temp);
-            cs = libm::sqrt(0.5 * (1.0 + sigma.abs() / tau));
-            sn = -(p / (tau * cs)) * libm::copysign(1.0, sigma);
+            cs = crate::float::sqrt(0.5 * (1.0 + sigma.abs() / tau));
+            sn = -(p / (tau * cs)) * f64::copysign(1.0, sigma);
             let aa = a * cs + b * sn;
             let bb = -a * sn + b * cs;
             let cc = c * cs + d * sn;
@@ -194,12 +194,12 @@ pub(crate) fn lanv2(a: f64, b: f64, c: f64, d: f64) -> Lanv2 {
             d = temp;
             if c != 0.0 {
                 if b != 0.0 {
-                    if libm::copysign(1.0, b) == libm::copysign(1.0, c) {
+                    if f64::copysign(1.0, b) == f64::copysign(1.0, c) {
                         // Real eigenvalues: reduce to upper triangular form.
-                        let sab = libm::sqrt(b.abs());
-                        let sac = libm::sqrt(c.abs());
-                        p = libm::copysign(sab * sac, c);
-                        tau = 1.0 / libm::sqrt((b + c).abs());
+                        let sab = crate::float::sqrt(b.abs());
+                        let sac = crate::float::sqrt(c.abs());
+                        p = f64::copysign(sab * sac, c);
+                        tau = 1.0 / crate::float::sqrt((b + c).abs());
                         a = temp + p;
                         d = temp - p;
                         b -= c;
@@ -382,7 +382,7 @@ pub(crate) fn hqr<const LD: usize>(
                 h22 /= s;
                 let tr = 0.5 * (h11 + h22);
                 let det = (h11 - tr) * (h22 - tr) - h12 * h21;
-                let rtdisc = libm::sqrt(det.abs());
+                let rtdisc = crate::float::sqrt(det.abs());
                 if det >= 0.0 {
                     rt1r = tr * s;
                     rt2r = rt1r;
@@ -879,7 +879,7 @@ pub(crate) fn balance_symplectic<const LD: usize>(
                     r += hr * hr;
                 }
             }
-            let (mut c, mut r) = (libm::sqrt(c), libm::sqrt(r));
+            let (mut c, mut r) = (crate::float::sqrt(c), crate::float::sqrt(r));
             if c == 0.0 || r == 0.0 || !(c + r).is_finite() {
                 continue;
             }

@@ -144,7 +144,7 @@ fn cholesky_certificate<const NS: usize>(n: usize, p: MatRef<'_, NS>, l: &mut Ma
         if !(d > floor) {
             return if d < -floor { Verdict::No } else { Verdict::Inconclusive };
         }
-        let r = libm::sqrt(d);
+        let r = crate::float::sqrt(d);
         l[(j, j)] = r;
         let inv = 1.0 / r;
         for i in j + 1..n {
@@ -179,7 +179,7 @@ fn routh_hurwitz_certificate<const NS: usize>(
             norm_f += f[(i, j)] * f[(i, j)];
         }
     }
-    let norm_f = libm::sqrt(norm_f);
+    let norm_f = crate::float::sqrt(norm_f);
     for (k, ak) in a.iter_mut().enumerate().take(n + 1).skip(1) {
         // t = F M.
         dense::matmul(n, n, n, f, m.rb(), t);
