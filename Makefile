@@ -19,11 +19,12 @@ $(VENV)/.installed: $(SOURCES)
 reproduce: $(VENV)/.installed
 	$(VENV)/bin/exohinf reproduce --out $(OUT)
 
-# stubtest: the hand-written stubs python/exohinf/_exohinf.pyi against the built extension
-# (seconds; before the long pytest run).
+# stubtest: the hand-written stubs python/exohinf/_exohinf.pyi against the built extension;
+# mypy: the package's own modules against those stubs (seconds each; before the long pytest run).
 test: $(VENV)/.installed
 	cargo test --workspace --release
 	$(PY) -m mypy.stubtest exohinf._exohinf
+	$(PY) -m mypy
 	$(PY) -m pytest
 
 # The full comparison report (500 Monte Carlo plants per condition; long on 2 cores).

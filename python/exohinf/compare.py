@@ -255,7 +255,7 @@ def make_controller(name: str, params: dict[str, Any], model: Exoskeleton, limit
     raise KeyError(f"no Rust controller {name!r}")
 
 
-def params_from_x(name: str, x: Sequence[float]) -> dict[str, Any]:
+def params_from_x(name: str, x: Iterable[float]) -> dict[str, Any]:
     """The controller parameters of a point ``x`` of its tuning space (log10 values)."""
     v = [10.0 ** float(xi) for xi in x]
     if name == "pd_gravity":
@@ -901,16 +901,16 @@ def summarize(res: BatchResult, seed: int = 0, by_scenario: bool = False) -> lis
         peak_rel = np.maximum(d["peak_hip"][mask] / LIMITS[0], d["peak_knee"][mask] / LIMITS[1]) * 100
         peak_plant = np.array([np.nanmax(peak_rel[plants == i]) for i in np.unique(plants)])
         ok = ~d["diverged"][mask]
-        n, k = int(mask.sum()), int(d["failed"][mask].sum())
+        runs, failures = int(mask.sum()), int(d["failed"][mask].sum())
         monte_carlo = np.unique(plants).size > 1
         rms_ci = bootstrap_ci(rms[np.isfinite(rms)], rng) if monte_carlo else (math.nan, math.nan)
         energy_ci = bootstrap_ci(energy[np.isfinite(energy)], rng) if monte_carlo else (math.nan, math.nan)
         peak_ci = bootstrap_ci(peak_plant[np.isfinite(peak_plant)], rng) if monte_carlo else (math.nan, math.nan)
-        fr = wilson(k, n)
+        fr = wilson(failures, runs)
         row = dict(zip(keys, combo))
         row.update(
-            runs=n,
-            failures=k,
+            runs=runs,
+            failures=failures,
             failure_rate_lo=fr[0],
             failure_rate_hi=fr[1],
             rms_deg=float(np.nanmean(rms)) if np.any(np.isfinite(rms)) else math.nan,
@@ -1169,9 +1169,9 @@ def _conclusions(summary: list[dict[str, Any]], res: BatchResult, timing: dict[s
         nby = {(r["condition"], r["controller"]): r for r in nmpc_rows}
         for c in sorted({r["condition"] for r in nmpc_rows}, key=lambda x: settings.conditions.index(x)):
             if (c, "nmpc") in nby and (c, OURS) in nby:
-                n, o = nby[(c, "nmpc")], nby[(c, OURS)]
-                word = "lower" if n["rms_deg"] < o["rms_deg"] else "higher"
-                lines.append(f"- {c}: NMPC RMS {_fmt(n['rms_deg'])}° vs ours {_fmt(o['rms_deg'])}° ({word}, ratio {_fmt(n['rms_deg'] / o['rms_deg'])}); failures {n['failures']}/{n['runs']} vs {o['failures']}/{o['runs']}.")
+                theirs, o = nby[(c, "nmpc")], nby[(c, OURS)]
+                word = "lower" if theirs["rms_deg"] < o["rms_deg"] else "higher"
+                lines.append(f"- {c}: NMPC RMS {_fmt(theirs['rms_deg'])}° vs ours {_fmt(o['rms_deg'])}° ({word}, ratio {_fmt(theirs['rms_deg'] / o['rms_deg'])}); failures {theirs['failures']}/{theirs['runs']} vs {o['failures']}/{o['runs']}.")
         if nmpc_timing:
             for k, v in nmpc_timing.items():
                 if "median_ms" in v:
@@ -1330,11 +1330,11 @@ def write_report(out: Path, settings: Settings, tunings: dict[str, Any], data: d
         sel = nm_res["controller"] == "nmpc"
         solve = nm_res["tick_median_us"][sel] / 1e3
         smax = nm_res["tick_max_us"][sel] / 1e3
-        fails = int(np.nansum(nm_res["solver_failures"][sel])) if "solver_failures" in nm_res else 0
+        solver_fails = int(np.nansum(nm_res["solver_failures"][sel])) if "solver_failures" in nm_res else 0
         solves = int(np.nansum(nm_res["solves"][sel])) if "solves" in nm_res else 0
         L.append(
             f"NMPC solve time (perf_counter around the solver call, sqpmethod + qrqp): median over runs of the per-run median {_fmt(float(np.median(solve)))} ms, "
-            f"largest {_fmt(float(np.max(smax)))} ms, against its 10 ms period; {solves} solves, {fails} not converged "
+            f"largest {_fmt(float(np.max(smax)))} ms, against its 10 ms period; {solves} solves, {solver_fails} not converged "
             "(their last iterate applied). For comparison ours takes "
             f"{_fmt(timing.get(OURS, {}).get('median_us', math.nan))} µs per 1 ms tick. The simulation assumes, for every controller alike, no computation delay."
         )

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -36,7 +37,7 @@ class Design:
     #: convergence); the filter and controller start from the reference state.
     x0_offset: tuple[float, float, float, float] = (5 * DEG, 0.0, -5 * DEG, 0.0)
 
-    def controller(self, model: Exoskeleton, mode: str = "feedforward", **kwargs: object) -> HinfController:
+    def controller(self, model: Exoskeleton, mode: str = "feedforward", **kwargs: Any) -> HinfController:
         return HinfController(model, np.diag(self.q), self.r, self.rho, dt=self.dt, mode=mode, **kwargs)
 
     def filter(self, model: Exoskeleton) -> HinfKalmanFilter:

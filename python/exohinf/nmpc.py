@@ -166,7 +166,7 @@ class NmpcController:
         XR = ca.SX.sym("XR", n, N + 1)
         UR = ca.SX.sym("UR", m, N)
         Qs, Ps = ca.DM(self.Q), ca.DM(self.P)
-        cost = 0
+        cost = ca.SX(0)
         g = [X[:, 0] - x0]
         for k in range(N):
             e = X[:, k] - XR[:, k]
@@ -177,7 +177,8 @@ class NmpcController:
         cost += ca.mtimes([e.T, Ps, e])
         w = ca.vertcat(ca.vec(X), ca.vec(U))
         p = ca.vertcat(x0, ca.vec(XR), ca.vec(UR))
-        nlp = {"x": w, "f": cost, "g": ca.vertcat(*g), "p": p}
+        nlp: dict[str, ca.SX] = {"x": w, "f": cost, "g": ca.vertcat(*g), "p": p}
+        opts: dict[str, Any]
         if solver == "ipopt":
             opts = {
                 "ipopt.print_level": 0,

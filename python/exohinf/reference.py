@@ -889,6 +889,18 @@ class ReferenceSimResult:
     ``V`` (N,), ``control_status``, ``estimator_status`` (N,) of names, ``dt``, ``outcome``
     (``"completed"`` or ``"plant_failed"``) and, with an estimator, ``fallbacks``."""
 
+    t: np.ndarray
+    x: np.ndarray
+    x_hat: np.ndarray
+    x_ref: np.ndarray
+    d_tilde: np.ndarray
+    u: np.ndarray
+    d: np.ndarray
+    y: np.ndarray
+    V: np.ndarray
+    control_status: np.ndarray
+    estimator_status: np.ndarray
+
     def __init__(self, dt: float, rows: dict[str, list], outcome: str, fallbacks: int) -> None:
         self.dt, self.outcome, self.fallbacks = dt, outcome, fallbacks
         for key, values in rows.items():
