@@ -195,14 +195,7 @@ impl JointController for LqrOnce {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::params::ExoParams;
-
-    fn model() -> Exoskeleton {
-        match Exoskeleton::new(ExoParams::adult_default()) {
-            Ok(m) => m,
-            Err(e) => unreachable!("{e}"),
-        }
-    }
+    use crate::testing::model;
 
     #[test]
     fn on_the_reference_every_baseline_outputs_the_inverse_dynamics() {

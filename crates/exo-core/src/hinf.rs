@@ -313,14 +313,7 @@ impl JointController for HinfController {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::params::ExoParams;
-
-    fn model() -> Exoskeleton {
-        match Exoskeleton::new(ExoParams::adult_default()) {
-            Ok(m) => m,
-            Err(e) => unreachable!("{e}"),
-        }
-    }
+    use crate::testing::model;
 
     /// Q = diag(1e5, 100, 1e5, 100), r = 1e-4: stable in continuous time (max Re λ ≈ −32),
     /// spectral radius ≈ 5.2 under a 1 ms zero-order hold (SciPy's ARE + expm agree).

@@ -21,6 +21,20 @@ pub mod safety;
 pub mod trajectory;
 
 pub use model::{Exoskeleton, ModelError};
+
+/// Shared set-up of the unit tests.
+#[cfg(test)]
+pub(crate) mod testing {
+    use crate::{ExoParams, Exoskeleton};
+
+    /// The exoskeleton with the default adult parameters.
+    pub(crate) fn model() -> Exoskeleton {
+        match Exoskeleton::new(ExoParams::adult_default()) {
+            Ok(m) => m,
+            Err(e) => unreachable!("default parameters rejected: {e}"),
+        }
+    }
+}
 pub use params::{ExoParams, ParamError};
 
 /// Column vectors and matrices used throughout the crate.

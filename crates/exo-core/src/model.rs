@@ -258,13 +258,7 @@ fn stack_rows(m: &Mat2) -> Mat4x2 {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn model() -> Exoskeleton {
-        match Exoskeleton::new(ExoParams::adult_default()) {
-            Ok(m) => m,
-            Err(e) => unreachable!("default parameters rejected: {e}"),
-        }
-    }
+    use crate::testing::model;
 
     /// Deterministic pseudo-random states (a small LCG keeps the test free of dependencies).
     fn states(n: usize) -> impl Iterator<Item = (Vec4, Vec2)> {

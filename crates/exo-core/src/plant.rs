@@ -93,14 +93,7 @@ pub fn zero_order_hold(a: &Mat4, b: &Mat4x2, dt: f64) -> Result<(Mat4, Mat4x2), 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::params::ExoParams;
-
-    fn model() -> Exoskeleton {
-        match Exoskeleton::new(ExoParams::adult_default()) {
-            Ok(m) => m,
-            Err(e) => unreachable!("{e}"),
-        }
-    }
+    use crate::testing::model;
 
     #[test]
     fn step_matches_a_tight_reference_integration() {

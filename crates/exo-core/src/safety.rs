@@ -489,14 +489,7 @@ impl<C: JointController> JointController for Safe<C> {
 mod tests {
     use super::*;
     use crate::baselines::{PdGravity, TorqueLimit};
-    use crate::params::ExoParams;
-
-    fn model() -> Exoskeleton {
-        match Exoskeleton::new(ExoParams::adult_default()) {
-            Ok(m) => m,
-            Err(e) => unreachable!("{e}"),
-        }
-    }
+    use crate::testing::model;
 
     /// A controller that outputs a fixed torque.
     #[derive(Clone, Copy)]
