@@ -55,12 +55,14 @@ def test_update_tracks_the_warm_path_and_reports(leg):
     x = np.array([0.3, 0.1, 0.5, -0.2])
     u = c.update(x, [0.25, 0.45], [0.0, 0.0], [0.0, 0.0])
     report = c.report
+    A, B = leg.jacobians(x, np.zeros(2))
+    assert set(report) == set(exohinf.hinf_care_report(A, B, Q, 0.01, 8.0)[1].as_dict())
     assert report["path"] in {"Warm", "Schur", "SchurRefined", "WarmFallbackToSchur", "WarmFallbackToSchurRefined"}
     assert report["residual"] < 1e-12
+    assert report["iterations"] == report["qr_sweeps"] + report["newton_steps"] >= 1
     # The controller accepts P on certificates (Cholesky, Routh–Hurwitz): the spectral fields
     # are NaN, and the properties they would show hold.
     assert math.isnan(report["min_eig_p"]) and math.isnan(report["max_real_closed_loop"])
-    A, B = leg.jacobians(x, np.zeros(2))
     S = (2 / 0.01) * B @ B.T - np.eye(4) / 8.0**2
     assert np.linalg.eigvalsh(c.P).min() > 0
     assert np.linalg.eigvals(A - S @ c.P).real.max() < 0

@@ -13,6 +13,7 @@ use pyo3::types::PyDict;
 use crate::convert::{fixed, matrix_out, vector_out};
 use crate::errors::{error, riccati_error, Kind};
 use crate::model::PyExoskeleton;
+use crate::riccati::PyRiccatiReport;
 
 /// What the simulator needs of a controller object.
 pub trait ControllerHandle {
@@ -200,18 +201,11 @@ impl PyHinfController {
         matrix_out(py, &self.inner.last_gain().p)
     }
 
-    /// The report of the last Riccati solve (residual, min_eig_p, max_real_closed_loop,
-    /// iterations, path).
+    /// The report of the last Riccati solve as a dict: the fields of `RiccatiReport`
+    /// (`RiccatiReport.as_dict`).
     #[getter]
     fn report<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let r = &self.inner.last_gain().report;
-        let d = PyDict::new(py);
-        d.set_item("residual", r.residual)?;
-        d.set_item("min_eig_p", r.min_eig_p)?;
-        d.set_item("max_real_closed_loop", r.max_real_closed_loop)?;
-        d.set_item("iterations", r.iterations())?;
-        d.set_item("path", r.path.name())?;
-        Ok(d)
+        PyRiccatiReport(self.inner.last_gain().report).as_dict(py)
     }
 
     /// (P, K) at the operating point (x, u), solved cold; raises `RiccatiError` if none.

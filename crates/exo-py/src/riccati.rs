@@ -75,7 +75,7 @@ impl PyRiccatiReport {
     }
 
     /// The fields as a dict.
-    fn as_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+    pub(crate) fn as_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
         let r = &self.0;
         d.set_item("residual", r.residual)?;
