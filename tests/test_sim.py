@@ -7,6 +7,7 @@ of the integrals from the recorded columns.
 
 from __future__ import annotations
 
+import inspect
 import math
 from importlib import resources
 from pathlib import Path
@@ -263,3 +264,26 @@ def test_gait_references_come_from_the_packaged_data() -> None:
     # Cycle closed at the mean of the 0 % and 100 % samples.
     start = [line.split(",") for line in data.read_text().splitlines() if line.startswith(("Free,0,", "Free,100,"))]
     np.testing.assert_allclose(s.x0[0], math.radians((float(start[0][2]) + float(start[1][2])) / 2), atol=1e-12)
+
+
+def test_signatures_show_the_defaults_the_calls_use() -> None:
+    """help() and inspect.signature show every default (no ``...``), and each is the value a
+    call without the argument gets."""
+    window_ends = {
+        exohinf.Fault.dropout: (0.5,),
+        exohinf.Fault.stuck: ("hip", 0.5),
+        exohinf.Fault.actuator_saturation: (20.0,),
+        exohinf.Fault.motor_loss: ("knee",),
+        exohinf.Fault.shank_load: (2.0,),
+        exohinf.Fault.load_torque: ([1.0, 2.0],),
+    }
+    for make, args in window_ends.items():
+        default = inspect.signature(make).parameters["t_end"].default
+        assert default == math.inf and make(*args).t_end == default, make
+    assert inspect.signature(exohinf.Disturbance.step).parameters["t_end"].default == math.inf
+    anthropometric = inspect.signature(exohinf.ExoParams.from_anthropometrics).parameters
+    shown = {k: anthropometric[k].default for k in ("exo_thigh_mass", "exo_shank_mass", "g")}
+    assert exohinf.ExoParams.from_anthropometrics(75.0, 1.75, **shown) == exohinf.ExoParams.from_anthropometrics(75.0, 1.75)
+    fields = exohinf.ExoParams.default().as_dict()
+    del fields["g"]
+    assert exohinf.ExoParams(**fields).g == inspect.signature(exohinf.ExoParams).parameters["g"].default

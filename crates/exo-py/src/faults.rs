@@ -51,14 +51,14 @@ impl PyFault {
     /// Sensor dropout: no measurement on [t0, t_end). The estimator predicts through it; past
     /// the safety layer's ``watchdog_samples`` the watchdog latches its fault.
     #[staticmethod]
-    #[pyo3(signature = (t0, t_end = f64::INFINITY))]
+    #[pyo3(signature = (t0, t_end = f64::INFINITY), text_signature = "(t0, t_end=math.inf)")]
     fn dropout(t0: f64, t_end: f64) -> PyResult<Self> {
         checked(FaultKind::Dropout, t0, t_end)
     }
 
     /// Stuck sensor: the joint's angle repeats its last value before t0 until t_end.
     #[staticmethod]
-    #[pyo3(signature = (joint, t0, t_end = f64::INFINITY))]
+    #[pyo3(signature = (joint, t0, t_end = f64::INFINITY), text_signature = "(joint, t0, t_end=math.inf)")]
     fn stuck(joint: &Bound<'_, PyAny>, t0: f64, t_end: f64) -> PyResult<Self> {
         checked(FaultKind::Stuck { joint: self::joint(joint)? }, t0, t_end)
     }
@@ -73,14 +73,14 @@ impl PyFault {
     /// Plant-side actuator saturation: at most ``limit`` [N·m] (a number or per joint, ≥ 0)
     /// reaches the plant, whatever the controller commands.
     #[staticmethod]
-    #[pyo3(signature = (limit, t0 = 0.0, t_end = f64::INFINITY))]
+    #[pyo3(signature = (limit, t0 = 0.0, t_end = f64::INFINITY), text_signature = "(limit, t0=0.0, t_end=math.inf)")]
     fn actuator_saturation(limit: &Bound<'_, PyAny>, t0: f64, t_end: f64) -> PyResult<Self> {
         checked(FaultKind::ActuatorSaturation { limit: pair(limit, "limit")? }, t0, t_end)
     }
 
     /// Loss of one motor: the joint gets no torque from t0 on (until t_end).
     #[staticmethod]
-    #[pyo3(signature = (joint, t0 = 0.0, t_end = f64::INFINITY))]
+    #[pyo3(signature = (joint, t0 = 0.0, t_end = f64::INFINITY), text_signature = "(joint, t0=0.0, t_end=math.inf)")]
     fn motor_loss(joint: &Bound<'_, PyAny>, t0: f64, t_end: f64) -> PyResult<Self> {
         checked(FaultKind::MotorLoss { joint: self::joint(joint)? }, t0, t_end)
     }
@@ -88,7 +88,10 @@ impl PyFault {
     /// A sudden load on the shank: a point mass ``mass`` [kg] > 0 at ``distance`` [m] ≥ 0 from
     /// the knee (default: at the ankle, the plant's l2), attached at t0 moving with the shank.
     #[staticmethod]
-    #[pyo3(signature = (mass, t0 = 0.0, t_end = f64::INFINITY, distance = None))]
+    #[pyo3(
+        signature = (mass, t0 = 0.0, t_end = f64::INFINITY, distance = None),
+        text_signature = "(mass, t0=0.0, t_end=math.inf, distance=None)"
+    )]
     fn shank_load(mass: f64, t0: f64, t_end: f64, distance: Option<f64>) -> PyResult<Self> {
         let mut f = checked(FaultKind::ShankLoad { mass, distance: distance.unwrap_or(0.0) }, t0, t_end)?;
         f.at_ankle = distance.is_none();
@@ -98,7 +101,10 @@ impl PyFault {
     /// An external load torque on the joints [N·m] from t0: ``load_torque("knee", 0.5,
     /// magnitude=10.0)`` or ``load_torque([0.0, 10.0], 0.5)``.
     #[staticmethod]
-    #[pyo3(signature = (joint_or_torques, t0 = 0.0, magnitude = None, t_end = f64::INFINITY))]
+    #[pyo3(
+        signature = (joint_or_torques, t0 = 0.0, magnitude = None, t_end = f64::INFINITY),
+        text_signature = "(joint_or_torques, t0=0.0, magnitude=None, t_end=math.inf)"
+    )]
     fn load_torque(joint_or_torques: &Bound<'_, PyAny>, t0: f64, magnitude: Option<f64>, t_end: f64) -> PyResult<Self> {
         let torque: Vec2 = joint_vector(joint_or_torques, magnitude, "load_torque")?;
         checked(FaultKind::LoadTorque { torque }, t0, t_end)

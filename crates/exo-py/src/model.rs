@@ -20,7 +20,10 @@ pub struct PyExoParams(pub ExoParams);
 #[allow(non_snake_case)]
 impl PyExoParams {
     #[new]
-    #[pyo3(signature = (*, m1, m2, l1, l2, d1, d2, I1, I2, g = STANDARD_GRAVITY))]
+    #[pyo3(
+        signature = (*, m1, m2, l1, l2, d1, d2, I1, I2, g = STANDARD_GRAVITY),
+        text_signature = "(*, m1, m2, l1, l2, d1, d2, I1, I2, g=9.81)"
+    )]
     #[allow(clippy::too_many_arguments)]
     fn new(m1: f64, m2: f64, l1: f64, l2: f64, d1: f64, d2: f64, I1: f64, I2: f64, g: f64) -> PyResult<Self> {
         ExoParams::new(m1, m2, l1, l2, d1, d2, I1, I2, g).map(Self).map_err(parameter_error)
@@ -35,7 +38,10 @@ impl PyExoParams {
 
     /// A wearer of `body_mass` [kg] and `height` [m] with exoskeleton links of the given masses.
     #[staticmethod]
-    #[pyo3(signature = (body_mass, height, exo_thigh_mass = DEFAULT_EXO_THIGH_MASS, exo_shank_mass = DEFAULT_EXO_SHANK_MASS, g = STANDARD_GRAVITY))]
+    #[pyo3(
+        signature = (body_mass, height, exo_thigh_mass = DEFAULT_EXO_THIGH_MASS, exo_shank_mass = DEFAULT_EXO_SHANK_MASS, g = STANDARD_GRAVITY),
+        text_signature = "(body_mass, height, exo_thigh_mass=1.5, exo_shank_mass=1.0, g=9.81)"
+    )]
     fn from_anthropometrics(
         body_mass: f64,
         height: f64,

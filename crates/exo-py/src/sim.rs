@@ -304,7 +304,10 @@ impl PyDisturbance {
     /// A step of torque from `t0` until `t_end` (default: forever): `step("hip", 1.0,
     /// magnitude=5.0)` or `step([5.0, -2.0], 1.0)`.
     #[staticmethod]
-    #[pyo3(signature = (joint_or_torques, t0 = 0.0, magnitude = None, t_end = f64::INFINITY))]
+    #[pyo3(
+        signature = (joint_or_torques, t0 = 0.0, magnitude = None, t_end = f64::INFINITY),
+        text_signature = "(joint_or_torques, t0=0.0, magnitude=None, t_end=math.inf)"
+    )]
     fn step(joint_or_torques: &Bound<'_, PyAny>, t0: f64, magnitude: Option<f64>, t_end: f64) -> PyResult<Self> {
         let torque = joint_vector(joint_or_torques, magnitude, "step")?;
         Self::checked(Disturbance::Step { torque, t_start: t0, t_end })
