@@ -33,6 +33,8 @@ impl LoopOptions {
 pub struct RtSetup {
     pub cpu_pinning: String,
     pub scheduler: String,
+    /// A set-up that will stall the loop (see [`rt_throttling_warning`]).
+    pub warning: Option<String>,
 }
 
 fn os_error(what: &str) -> String {
@@ -78,7 +80,33 @@ pub fn apply_realtime(options: &LoopOptions) -> RtSetup {
             }
         }
     };
-    RtSetup { cpu_pinning, scheduler }
+    let fifo = options.fifo_priority.is_some() && scheduler.starts_with("SCHED_FIFO");
+    let warning = if fifo { rt_throttling_warning(options, read_rt_budget()) } else { None };
+    RtSetup { cpu_pinning, scheduler, warning }
+}
+
+/// The kernel's real-time budget (`kernel.sched_rt_runtime_us`, `kernel.sched_rt_period_us`)
+/// [µs]; runtime −1 means unlimited. `None` where /proc does not tell.
+fn read_rt_budget() -> Option<(i64, i64)> {
+    let read = |name: &str| std::fs::read_to_string(format!("/proc/sys/kernel/{name}")).ok()?.trim().parse().ok();
+    Some((read("sched_rt_runtime_us")?, read("sched_rt_period_us")?))
+}
+
+/// A `SCHED_FIFO` thread that busy-waits through the whole period never sleeps, so the
+/// kernel's real-time throttling stops it for (period − runtime) of every throttling period
+/// (50 ms per second by default): measured here, 494 of 10 000 deadlines missed by up to 51 ms.
+fn rt_throttling_warning(options: &LoopOptions, budget: Option<(i64, i64)>) -> Option<String> {
+    let (runtime, period) = budget?;
+    let spins_through = options.spin_ns >= options.period_ns();
+    (spins_through && runtime >= 0 && runtime < period).then(|| {
+        format!(
+            "the busy-wait covers the whole period under SCHED_FIFO: the kernel's real-time \
+             throttling (kernel.sched_rt_runtime_us = {runtime} of {period}) will stop this thread for \
+             {} µs every {period} µs; spin under SCHED_OTHER on a pinned core, or leave part of the \
+             period to sleep",
+            period - runtime
+        )
+    })
 }
 
 /// CLOCK_MONOTONIC now [ns].
@@ -184,6 +212,17 @@ pub fn run_fixed_rate(options: &LoopOptions, mut tick: impl FnMut(usize)) -> Loo
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn warns_of_rt_throttling_only_for_a_spin_through_the_period() {
+        let options = |spin_ns| LoopOptions { rate_hz: 1000.0, ticks: 1, spin_ns, cpu: None, fifo_priority: Some(50) };
+        let budget = Some((950_000, 1_000_000));
+        let warning = rt_throttling_warning(&options(1_000_000), budget);
+        assert!(warning.is_some_and(|w| w.contains("50000 µs every 1000000 µs")));
+        assert_eq!(rt_throttling_warning(&options(50_000), budget), None);
+        assert_eq!(rt_throttling_warning(&options(1_000_000), Some((-1, 1_000_000))), None);
+        assert_eq!(rt_throttling_warning(&options(1_000_000), None), None);
+    }
 
     #[test]
     fn nearest_rank_percentiles() {

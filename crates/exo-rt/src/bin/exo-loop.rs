@@ -56,6 +56,9 @@ fn main() -> ExitCode {
     };
     let t = &report.timing;
     println!("exo-loop: {} ticks at {} Hz; {}; {}", t.ticks, t.rate_hz, t.setup.scheduler, t.setup.cpu_pinning);
+    if let Some(warning) = &t.setup.warning {
+        eprintln!("exo-loop: warning: {warning}");
+    }
     println!("{:<28} {:>9} {:>9} {:>9} {:>9}", "[µs]", "p50", "p99", "p99.9", "max");
     row("period jitter", &t.period_jitter_us);
     row("wake-up latency", &t.wake_latency_us);
