@@ -147,12 +147,17 @@ fn check_solution<const N: usize>(
     if finite(&f) {
         let f = DMatrix::from_column_slice(N, N, f.as_slice());
         if let Some(schur) = nalgebra::Schur::try_new(f.clone(), f64::EPSILON, 100_000) {
-            let worst = schur.complex_eigenvalues().iter().fold(f64::NEG_INFINITY, |m, z| m.max(z.re));
-            // An eigenvalue of a (nearly) defective cluster is only determined to about
-            // √ε·‖F‖ (fuzzing found such a case: regressions/riccati-near-defective-closed-loop,
-            // where the solver's max Re λ = −4.2e-9 and nalgebra's +7.2e-9 at ‖F‖ = 1.7).
+            let eigenvalues = schur.complex_eigenvalues();
+            let Some(rightmost) = eigenvalues.iter().copied().max_by(|a, b| a.re.total_cmp(&b.re)) else {
+                return;
+            };
             let norm = f.norm();
-            assert!(worst <= 1e-7 * norm, "A - SP not Hurwitz: max Re = {worst:e} (norm {norm:e})");
+            let tolerance = eigenvalue_uncertainty(eigenvalues.as_slice(), rightmost, norm);
+            assert!(
+                rightmost.re <= tolerance,
+                "A - SP not Hurwitz: max Re = {:e} (norm {norm:e}, uncertainty {tolerance:e})",
+                rightmost.re
+            );
         }
     }
     if settings.require_positive_definite {
@@ -161,6 +166,23 @@ fn check_solution<const N: usize>(
         let (lo, hi) = eig.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(*v), hi.max(v.abs())));
         assert!(lo >= -1e-12 * hi, "P not positive definite: eigenvalues {eig:?}");
     }
+}
+
+/// How far right of the true one the computed `rightmost` eigenvalue of F may sit. nalgebra's
+/// Schur form is backward stable: its eigenvalues are exact for F + E with ‖E‖ ≈ ε‖F‖, which moves
+/// an eigenvalue of an m-fold (nearly defective) cluster by up to ≈ (ε)^(1/m)·‖F‖. Fuzzing found
+/// both: a double cluster (regressions/riccati-near-defective-closed-loop: solver −4.2e-9,
+/// nalgebra +7.2e-9 at ‖F‖ = 1.7) and a triple one (regressions/riccati-defective-triple-cluster:
+/// F lower triangular with diagonal −3.6e-8, −5.8e-7, −4.8e-7, so Hurwitz, and nalgebra's
+/// rightmost eigenvalue +4.6e-6 at ‖F‖ = 5.2). m is the largest cluster size whose radius
+/// 2(64ε)^(1/m)‖F‖ around the rightmost eigenvalue holds m computed eigenvalues; an isolated
+/// eigenvalue gets 1e-7‖F‖.
+fn eigenvalue_uncertainty(eigenvalues: &[nalgebra::Complex<f64>], rightmost: nalgebra::Complex<f64>, norm: f64) -> f64 {
+    (2..=eigenvalues.len())
+        .rev()
+        .map(|m| (m, 2.0 * (64.0 * f64::EPSILON).powf(1.0 / m as f64) * norm))
+        .find(|&(m, radius)| eigenvalues.iter().filter(|z| (**z - rightmost).norm() <= radius).count() >= m)
+        .map_or(1e-7 * norm, |(_, radius)| radius)
 }
 
 /// Runs every entry on the data of order N and checks the contract.
