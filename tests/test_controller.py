@@ -160,3 +160,13 @@ def test_fixed_rate_loop_reports_its_timing():
     assert timing["compute_us"]["p50"] > 0
     assert report["degraded_updates"] == 0
     assert max(report["rms_error"]) < np.radians(0.1)
+
+
+def test_prewarmed_loop_controls_exactly_as_the_plain_one():
+    """The dry run of --prewarm updates a copy: the real controller's trajectory is unchanged
+    to the bit (the loop's simulation time is k·dt, not the wall clock)."""
+    plain = json.loads(exohinf._exohinf.run_loop(rate=1000.0, seconds=0.2))
+    prewarmed = json.loads(exohinf._exohinf.run_loop(rate=1000.0, seconds=0.2, prewarm=True))
+    assert prewarmed["rms_error"] == plain["rms_error"]
+    assert prewarmed["degraded_updates"] == plain["degraded_updates"] == 0
+    assert prewarmed["timing"]["setup"]["warning"] is None

@@ -39,9 +39,11 @@ def _loop(args: argparse.Namespace) -> int:
 
     from exohinf._exohinf import run_loop
 
-    report = json.loads(run_loop(args.rate, args.seconds, args.cpu, args.fifo, args.spin_us))
+    report = json.loads(run_loop(args.rate, args.seconds, args.cpu, args.fifo, args.spin_us, args.prewarm))
     timing = report["timing"]
     print(f"{timing['ticks']} ticks at {timing['rate_hz']} Hz; {timing['setup']['scheduler']}; {timing['setup']['cpu_pinning']}")
+    if timing["setup"]["warning"]:
+        print(f"warning: {timing['setup']['warning']}", file=sys.stderr)
     print(f"{'[µs]':<28} {'p50':>9} {'p99':>9} {'p99.9':>9} {'max':>9}")
     for label, s in [
         ("period jitter", timing["period_jitter_us"]),
@@ -100,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     loop.add_argument("--cpu", type=int, default=None, help="pin the loop thread to this CPU")
     loop.add_argument("--fifo", type=int, default=None, help="SCHED_FIFO priority (1-99), when permitted")
     loop.add_argument("--spin-us", type=int, default=50, help="busy-wait before each deadline [µs]")
+    loop.add_argument("--prewarm", action="store_true", help="before each busy-wait, run the update on a copy of the controller (warm caches)")
     loop.add_argument("--json", help="write the JSON report to this file")
     loop.set_defaults(func=_loop)
 

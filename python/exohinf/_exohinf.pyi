@@ -422,7 +422,7 @@ def _simulate(
 def _tracking_metrics(data: dict[str, Any], Q: _ArrayLike | None = None) -> dict[str, Any]: ...
 def run_loop(
     rate: float = 1000.0, seconds: float = 10.0, cpu: int | None = None,
-    fifo: int | None = None, spin_us: int = 50,
+    fifo: int | None = None, spin_us: int = 50, prewarm: bool = False,
 ) -> str: ...
 
 # Riccati solver

@@ -7,9 +7,11 @@ use crate::errors::{error, Kind};
 
 /// Runs the H∞ controller and filter at `rate` Hz for `seconds` against the simulated leg
 /// (absolute-deadline sleeping, optional CPU pinning and SCHED_FIFO) and returns the timing
-/// report as a JSON string. Releases the GIL for the whole run.
+/// report as a JSON string. With `prewarm`, each wake-up first runs the update on a copy of
+/// the controller, so that the timed update starts with warm caches. Releases the GIL for the
+/// whole run.
 #[pyfunction]
-#[pyo3(signature = (rate = 1000.0, seconds = 10.0, cpu = None, fifo = None, spin_us = 50))]
+#[pyo3(signature = (rate = 1000.0, seconds = 10.0, cpu = None, fifo = None, spin_us = 50, prewarm = false))]
 fn run_loop(
     py: Python<'_>,
     rate: f64,
@@ -17,6 +19,7 @@ fn run_loop(
     cpu: Option<usize>,
     fifo: Option<i32>,
     spin_us: u64,
+    prewarm: bool,
 ) -> PyResult<String> {
     if !(rate.is_finite() && rate > 0.0 && seconds.is_finite() && seconds > 0.0) {
         return Err(error(Kind::Parameter, format!("rate and seconds must be finite and > 0, got {rate}, {seconds}")));
@@ -28,7 +31,7 @@ fn run_loop(
         cpu,
         fifo_priority: fifo,
     };
-    let report = py.detach(|| exo_loop::run(&options)).map_err(|e| error(Kind::Parameter, e.to_string()))?;
+    let report = py.detach(|| exo_loop::run(&options, prewarm)).map_err(|e| error(Kind::Parameter, e.to_string()))?;
     serde_json::to_string(&report).map_err(|e| error(Kind::Input, e.to_string()))
 }
 

@@ -14,7 +14,7 @@ use exo_core::types::{Mat2, Mat4, Vec2, Vec4};
 use exo_core::{plant, ExoParams, Exoskeleton};
 use serde::Serialize;
 
-use crate::{now_ns, run_fixed_rate, LoopOptions, LoopStats, Summary};
+use crate::{now_ns, run_fixed_rate, LoopOptions, LoopStats, PeriodicTask, Summary};
 
 /// Gait-like hip and knee motion at 0.9 Hz (the first two harmonics of a free-speed stride).
 static HIP: [Sine; 2] =
@@ -48,45 +48,105 @@ pub fn default_settings(rate_hz: f64) -> LifecycleSettings {
     }
 }
 
-/// Runs the control task for `options.ticks` ticks against the simulated default leg.
-pub fn run(options: &LoopOptions) -> Result<ExoLoopReport, LifecycleError> {
+/// The control task against the simulated plant, with its bookkeeping.
+struct ControlTask<'a> {
+    model: Exoskeleton,
+    reference: Multisine<'a>,
+    controller: ExoController<Multisine<'a>>,
+    /// The copy the dry run of [`PeriodicTask::prepare`] updates (when `prewarm`).
+    scratch: ExoController<Multisine<'a>>,
+    prewarm: bool,
+    dt: f64,
+    /// The plant state; its angles are the next measurement.
+    x: Vec4,
+    last_measurement: JointMeasurement,
+    command: EffortCommand,
+    control_us: Vec<f64>,
+    degraded: usize,
+    squared: [f64; 2],
+}
+
+impl PeriodicTask for ControlTask<'_> {
+    /// The dry run: the same update on a copy of the controller with the last measurement (the
+    /// next one is not available before the deadline), its command discarded.
+    fn prepare(&mut self, k: usize) {
+        if self.prewarm {
+            self.scratch.clone_from(&self.controller);
+            let mut discarded = EffortCommand::default();
+            self.scratch.update(k as f64 * self.dt, self.dt, &self.last_measurement, &mut discarded);
+        }
+    }
+
+    fn tick(&mut self, k: usize) {
+        let t = k as f64 * self.dt;
+        let measurement = JointMeasurement { hip_position: self.x[0], knee_position: self.x[2] };
+        let start = now_ns();
+        let status = self.controller.update(t, self.dt, &measurement, &mut self.command);
+        self.control_us.push((now_ns() - start) as f64 / 1e3);
+        if status != UpdateStatus::Ok {
+            self.degraded += 1;
+        }
+        self.last_measurement = measurement;
+        let reference_q = self.reference.at(t).q;
+        self.squared[0] += (self.x[0] - reference_q[0]).powi(2);
+        self.squared[1] += (self.x[2] - reference_q[1]).powi(2);
+        let u = Vec2::new(self.command.hip_effort, self.command.knee_effort);
+        // A failed plant step (non-finite state) freezes the plant; the report shows the error.
+        if let Ok(next) = plant::step(&self.model, &self.x, &u, &Vec2::zeros(), self.dt, 4) {
+            self.x = next;
+        }
+    }
+}
+
+/// Runs the control task for `options.ticks` ticks against the simulated default leg. With
+/// `prewarm`, each wake-up first runs the update on a copy of the controller (see
+/// [`PeriodicTask::prepare`]), so that the timed update starts with warm caches.
+pub fn run(options: &LoopOptions, prewarm: bool) -> Result<ExoLoopReport, LifecycleError> {
     let model = Exoskeleton::new(ExoParams::adult_default()).map_err(LifecycleError::Parameter)?;
     let reference = Multisine::new(Vec2::new(0.2, 0.5), [&HIP, &KNEE]).map_err(LifecycleError::Parameter)?;
     let mut controller = ExoController::new(model, reference);
     controller.configure(&default_settings(options.rate_hz))?;
     let x0 = reference.at(0.0).state();
     controller.activate(&x0)?;
-
-    let dt = 1.0 / options.rate_hz;
-    let mut x = x0;
-    let mut command = EffortCommand::default();
-    let mut control_us = Vec::with_capacity(options.ticks);
-    let mut degraded = 0;
-    let mut squared = [0.0; 2];
-    let timing = run_fixed_rate(options, |k| {
-        let t = k as f64 * dt;
-        let measurement = JointMeasurement { hip_position: x[0], knee_position: x[2] };
-        let start = now_ns();
-        let status = controller.update(t, dt, &measurement, &mut command);
-        control_us.push((now_ns() - start) as f64 / 1e3);
-        if status != UpdateStatus::Ok {
-            degraded += 1;
-        }
-        let reference_q = reference.at(t).q;
-        squared[0] += (x[0] - reference_q[0]).powi(2);
-        squared[1] += (x[2] - reference_q[1]).powi(2);
-        let u = Vec2::new(command.hip_effort, command.knee_effort);
-        // A failed plant step (non-finite state) freezes the plant; the report shows the error.
-        if let Ok(next) = plant::step(&model, &x, &u, &Vec2::zeros(), dt, 4) {
-            x = next;
-        }
-    });
-    controller.deactivate();
+    let mut task = ControlTask {
+        model,
+        reference,
+        scratch: controller.clone(),
+        controller,
+        prewarm,
+        dt: 1.0 / options.rate_hz,
+        x: x0,
+        last_measurement: JointMeasurement { hip_position: x0[0], knee_position: x0[2] },
+        command: EffortCommand::default(),
+        control_us: Vec::with_capacity(options.ticks),
+        degraded: 0,
+        squared: [0.0; 2],
+    };
+    let timing = run_fixed_rate(options, &mut task);
+    task.controller.deactivate();
     let n = options.ticks.max(1) as f64;
     Ok(ExoLoopReport {
         timing,
-        controller_compute_us: Summary::of(&mut control_us),
-        degraded_updates: degraded,
-        rms_error: [(squared[0] / n).sqrt(), (squared[1] / n).sqrt()],
+        controller_compute_us: Summary::of(&mut task.control_us),
+        degraded_updates: task.degraded,
+        rms_error: [(task.squared[0] / n).sqrt(), (task.squared[1] / n).sqrt()],
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_dry_run_leaves_the_control_unchanged() {
+        let options = LoopOptions { rate_hz: 1000.0, ticks: 100, spin_ns: 50_000, cpu: None, fifo_priority: None };
+        let run = |prewarm| match run(&options, prewarm) {
+            Ok(report) => report,
+            Err(e) => unreachable!("the default loop configures: {e}"),
+        };
+        let (plain, prewarmed) = (run(false), run(true));
+        assert_eq!(plain.rms_error, prewarmed.rms_error);
+        assert_eq!((plain.degraded_updates, prewarmed.degraded_updates), (0, 0));
+        assert!(plain.rms_error[0] > 0.0 && plain.rms_error[0] < 1e-3);
+    }
 }

@@ -171,8 +171,25 @@ pub struct LoopStats {
     pub setup: RtSetup,
 }
 
-/// Runs `tick(k)` for k = 0..ticks at absolute deadlines start + k·period.
-pub fn run_fixed_rate(options: &LoopOptions, mut tick: impl FnMut(usize)) -> LoopStats {
+/// The work of a fixed-rate loop. A closure `FnMut(usize)` is a task with only a tick.
+pub trait PeriodicTask {
+    /// The work due at deadline k; its time is the tick's compute time.
+    fn tick(&mut self, k: usize);
+
+    /// Runs when the thread wakes for deadline k, before the busy-wait to it, untimed: room for
+    /// work that makes the tick itself faster (a dry run that brings caches and branch
+    /// predictors back after the sleep). Default: nothing.
+    fn prepare(&mut self, _k: usize) {}
+}
+
+impl<F: FnMut(usize)> PeriodicTask for F {
+    fn tick(&mut self, k: usize) {
+        self(k)
+    }
+}
+
+/// Runs `task.tick(k)` for k = 0..ticks at absolute deadlines start + k·period.
+pub fn run_fixed_rate(options: &LoopOptions, task: &mut impl PeriodicTask) -> LoopStats {
     let setup = apply_realtime(options);
     let period = options.period_ns();
     let mut starts = Vec::with_capacity(options.ticks);
@@ -183,12 +200,13 @@ pub fn run_fixed_rate(options: &LoopOptions, mut tick: impl FnMut(usize)) -> Loo
     for k in 0..options.ticks {
         let deadline = origin + k as u64 * period;
         sleep_until_ns(deadline.saturating_sub(options.spin_ns));
+        task.prepare(k);
         let mut now = now_ns();
         while now < deadline {
             std::hint::spin_loop();
             now = now_ns();
         }
-        tick(k);
+        task.tick(k);
         let end = now_ns();
         if end > deadline + period {
             misses += 1;
@@ -237,7 +255,7 @@ mod tests {
         let options = LoopOptions { rate_hz: 2000.0, ticks: 200, spin_ns: 50_000, cpu: None, fifo_priority: None };
         let mut count = 0;
         let t0 = now_ns();
-        let stats = run_fixed_rate(&options, |_| count += 1);
+        let stats = run_fixed_rate(&options, &mut |_| count += 1);
         let elapsed = (now_ns() - t0) as f64 / 1e9;
         assert_eq!(count, 200);
         assert_eq!(stats.ticks, 200);

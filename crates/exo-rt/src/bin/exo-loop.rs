@@ -25,6 +25,10 @@ struct Args {
     /// Busy-wait this long before each deadline [µs].
     #[arg(long, default_value_t = 50)]
     spin_us: u64,
+    /// Before each busy-wait, run the update once on a copy of the controller (with the last
+    /// measurement), so that the real update starts with warm caches.
+    #[arg(long)]
+    prewarm: bool,
     /// Also write the JSON summary to this file.
     #[arg(long)]
     json: Option<std::path::PathBuf>,
@@ -47,7 +51,7 @@ fn main() -> ExitCode {
         cpu: args.cpu,
         fifo_priority: args.fifo,
     };
-    let report = match exo_loop::run(&options) {
+    let report = match exo_loop::run(&options, args.prewarm) {
         Ok(r) => r,
         Err(e) => {
             eprintln!("exo-loop: {e}");
