@@ -178,7 +178,9 @@ pub trait PeriodicTask {
 
     /// Runs when the thread wakes for deadline k, before the busy-wait to it, untimed: room for
     /// work that makes the tick itself faster (a dry run that brings caches and branch
-    /// predictors back after the sleep). Default: nothing.
+    /// predictors back after the sleep). Skipped when the thread wakes at or after the
+    /// deadline; it should take well under the spin tail (`spin_ns`), or it delays the tick.
+    /// Default: nothing.
     fn prepare(&mut self, _k: usize) {}
 }
 
@@ -200,7 +202,9 @@ pub fn run_fixed_rate(options: &LoopOptions, task: &mut impl PeriodicTask) -> Lo
     for k in 0..options.ticks {
         let deadline = origin + k as u64 * period;
         sleep_until_ns(deadline.saturating_sub(options.spin_ns));
-        task.prepare(k);
+        if now_ns() < deadline {
+            task.prepare(k);
+        }
         let mut now = now_ns();
         while now < deadline {
             std::hint::spin_loop();
