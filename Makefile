@@ -20,7 +20,7 @@ reproduce: $(VENV)/.installed
 	$(VENV)/bin/exohinf reproduce --out $(OUT)
 
 # stubtest: the hand-written stubs python/exohinf/_exohinf.pyi against the built extension;
-# mypy: the package's own modules against those stubs (seconds each; before the long pytest run).
+# mypy: the package, tests and benches against those stubs (seconds each; before the long pytest run).
 test: $(VENV)/.installed
 	cargo test --workspace --release
 	$(PY) -m mypy.stubtest exohinf._exohinf

@@ -74,7 +74,7 @@ def cases() -> list[Case]:
         c("ExoParams", "centre of mass beyond the link (d1 > l1)", lambda: ex.ExoParams(**_params(d1=1.0)), ex.ParameterError, r"d1 <= l1"),
         c("ExoParams", "NaN inertia I2", lambda: ex.ExoParams(**_params(I2=NAN)), ex.ParameterError, "I2"),
         c("ExoParams", "negative gravity g = −9.81", lambda: ex.ExoParams(**_params(g=-9.81)), ex.ParameterError, ">= 0"),
-        c("ExoParams", "a string for a number", lambda: ex.ExoParams(**{**_params(), "m1": "9"}), TypeError, "real number"),
+        c("ExoParams", "a string for a number", lambda: ex.ExoParams(**{**_params(), "m1": "9"}), TypeError, "real number"),  # type: ignore[arg-type]  # the wrong type is the test
         c("ExoParams", "zero body mass", lambda: ex.ExoParams.from_anthropometrics(0.0, 1.75), ex.ParameterError, "body_mass"),
         c("ExoParams", "infinite height", lambda: ex.ExoParams.from_anthropometrics(75.0, INF), ex.ParameterError, "height"),
         # Model evaluations: shapes, dtypes, non-finite values.
@@ -86,7 +86,7 @@ def cases() -> list[Case]:
         c("Exoskeleton", "object array with None", lambda: leg.gravity(np.array([0.1, None])), ex.InputError, "dtype object"),
         c("Exoskeleton", "ragged nested list", lambda: leg.mass_matrix([[0.1], [0.2, 0.3]]), ex.InputError, "cannot be read"),
         c("Exoskeleton", "2-D array for a vector", lambda: leg.mass_matrix([[0.1, 0.2]]), ex.InputError, r"shape \[2\]"),
-        c("Exoskeleton", "a string for the parameters", lambda: ex.Exoskeleton("default"), TypeError, "ExoParams"),
+        c("Exoskeleton", "a string for the parameters", lambda: ex.Exoskeleton("default"), TypeError, "ExoParams"),  # type: ignore[arg-type]  # the wrong type is the test
         # The H∞ controller's settings.
         c("HinfController", "Q not symmetric", lambda: ex.HinfController(leg, not_symmetric, 0.01, 10.0), ex.ParameterError, "symmetric positive semidefinite"),
         c("HinfController", "Q indefinite", lambda: ex.HinfController(leg, -Q, 0.01, 10.0), ex.ParameterError, "Q"),
@@ -158,7 +158,7 @@ def cases() -> list[Case]:
         c("simulate", "NaN initial state", lambda: sim(x0=[NAN, 0, 0, 0]), ex.InputError, "x0"),
         c("simulate", "not a controller", lambda: ex.simulate(leg, "pd", hold, 0.01), ex.InputError, "expected an exohinf controller"),
         c("simulate", "not an estimator", lambda: sim(estimator=pd), ex.InputError, "estimator"),
-        c("simulate", "not a reference", lambda: ex.simulate(leg, pd, [0.3, 0.5], 0.01), TypeError, "Reference"),
+        c("simulate", "not a reference", lambda: ex.simulate(leg, pd, [0.3, 0.5], 0.01), TypeError, "Reference"),  # type: ignore[arg-type]  # the wrong type is the test
         c("simulate", "faults not Fault objects", lambda: sim(faults=["dropout"]), ex.InputError, "exohinf.Fault"),
         c("SimResult", "unknown fault name", lambda: result.fault_active("earthquake"), ex.ParameterError, "fault name"),
         c("SimResult", "unknown safety flag", lambda: result.flag("broken"), ex.ParameterError, "safety flag"),
@@ -179,7 +179,7 @@ def cases() -> list[Case]:
         c("SafetySettings", "negative barrier stiffness", lambda: ex.SafetySettings(barrier_stiffness=-1.0), ex.ParameterError, "barrier_stiffness"),
         c("SafetySettings", "unknown safe torque", lambda: ex.SafetySettings(safe_torque="brake"), ex.ParameterError, "safe_torque"),
         c("SafetySettings", "negative watchdog count", lambda: ex.SafetySettings(watchdog_samples=-1), ex.ParameterError, "watchdog_samples"),
-        c("SafeController", "not a controller", lambda: ex.SafeController("pd"), ex.InputError, "controller"),
+        c("SafeController", "not a controller", lambda: ex.SafeController("pd"), ex.InputError, "controller"),  # type: ignore[arg-type]  # the wrong type is the test
         c("SafeController", "gravity hold without a model", lambda: ex.SafeController(pd, ex.SafetySettings(safe_torque="gravity")), ex.ParameterError, "model"),
         c("SafeController", "estimate of shape (3,)", lambda: ex.SafeController(pd).update([0.0, 0.0, 0.0], [0.0, 0.0]), ex.InputError, "x_hat"),
         # The Riccati solver.
@@ -194,7 +194,7 @@ def cases() -> list[Case]:
         c("hinf_care_report", "warm start of the wrong shape", lambda: ex.hinf_care_report(A, B, Q, 0.01, 10.0, warm_start=np.eye(3)), ex.InputError, "warm_start"),
         c("rho_min", "rtol outside (0, 1)", lambda: ex.rho_min(A, B, Q, 0.01, rtol=2.0), ex.ParameterError, "rtol"),
         c("rho_min_bracket", "r < 0", lambda: ex.rho_min_bracket(A, B, Q, -0.01), ex.ParameterError, "r"),
-        c("PythonController", "update not callable", lambda: ex.PythonController("nope"), ex.InputError, "callable"),
+        c("PythonController", "update not callable", lambda: ex.PythonController("nope"), ex.InputError, "callable"),  # type: ignore[arg-type]  # the wrong type is the test
         c("PythonController", "dt = 0", lambda: ex.PythonController(lambda *a: [0.0, 0.0], dt=0.0), ex.ParameterError, "dt"),
         c("plant_step", "NaN state", lambda: ex.plant_step(leg, [NAN, 0, 0, 0], [0.0, 0.0]), ex.InputError, "x"),
         c("plant_step", "dt = 0", lambda: ex.plant_step(leg, X, [0.0, 0.0], dt=0.0), ex.ParameterError, "dt"),

@@ -38,7 +38,7 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import math  # noqa: E402
-from typing import Callable  # noqa: E402
+from typing import Any, Callable  # noqa: E402
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
@@ -76,11 +76,11 @@ def state(reference: Callable, t: float) -> np.ndarray:
 
 # --- the references, twice: the Rust Reference and the same formula in NumPy ----------------
 
-SINE = dict(amplitude=np.array([15.0, 20.0]) * DEG, frequency_hz=1.5, phase=np.array([0.0, -math.pi / 2]), offset=np.array([15.0, 30.0]) * DEG)
+SINE: dict[str, Any] = dict(amplitude=np.array([15.0, 20.0]) * DEG, frequency_hz=1.5, phase=np.array([0.0, -math.pi / 2]), offset=np.array([15.0, 30.0]) * DEG)
 MULTI_HIP = np.array([[10.0 * DEG, 0.3, 0.0], [6.0 * DEG, 0.9, 1.0], [3.0 * DEG, 2.1, 2.0]])
 MULTI_KNEE = np.array([[12.0 * DEG, 0.4, 0.5], [7.0 * DEG, 1.1, 1.5], [3.0 * DEG, 2.7, 0.3]])
 MULTI_OFFSET = np.array([20.0, 35.0]) * DEG
-MOVE = dict(q0=np.zeros(2), t_start=[0.2], duration=[0.6], q_target=np.array([[30.0, 45.0]]) * DEG)
+MOVE: dict[str, Any] = dict(q0=np.zeros(2), t_start=[0.2], duration=[0.6], q_target=np.array([[30.0, 45.0]]) * DEG)
 
 
 def sine() -> tuple[exohinf.Reference, Callable]:

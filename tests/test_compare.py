@@ -47,6 +47,7 @@ def test_quick_report_files_and_numbers(quick: Path) -> None:
         assert section in report
     runs = BatchResult.read_csv(quick / "runs.csv")
     settings = compare.Settings(quick=True).resolved()
+    assert settings.scenarios is not None and settings.plants is not None
     n_mc = sum(c.monte_carlo for c in compare.CONDITIONS)
     expected = len(compare.RUST_CONTROLLERS) * len(settings.scenarios) * (len(compare.CONDITIONS) - n_mc + n_mc * settings.plants)
     assert len(runs) == expected
@@ -165,6 +166,7 @@ def test_tunings_are_within_the_budget_and_build() -> None:
     # The recorded objective is what the tuning case gives now (the code has not drifted).
     name = "computed_torque"
     row = compare._evaluate(name, [np.array(t["controllers"][name]["x_log10"])], None)[0]
+    assert row is not None
     j, _, ok = compare._score(row, budget)
     assert ok and j == pytest.approx(t["controllers"][name]["objective_deg"], rel=1e-9)
 

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from exohinf import reference as ref
+from numerics import rel_err
 
 pin = pytest.importorskip("pinocchio")
 
@@ -106,10 +107,6 @@ def pair(request: pytest.FixtureRequest) -> tuple[ref.Exoskeleton, PinocchioChai
     return ref.Exoskeleton(params), PinocchioChain(params, knee)
 
 
-def rel_err(actual: np.ndarray, expected: np.ndarray) -> float:
-    """Max-norm error relative to the max-norm of ``expected``."""
-    actual, expected = np.asarray(actual, dtype=float), np.asarray(expected, dtype=float)
-    return float(np.max(np.abs(actual - expected)) / np.max(np.abs(expected)))
 
 
 def random_states(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:

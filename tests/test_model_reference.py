@@ -10,13 +10,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 import sympy as sp
 from scipy.integrate import solve_ivp
 
 from exohinf import reference as ref
+from numerics import rel_err
 from exohinf._errors import InputError, ParameterError
 
 FIELDS = ("m1", "m2", "l1", "l2", "d1", "d2", "I1", "I2", "g")
@@ -42,10 +45,6 @@ def random_states(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndar
     return x, u
 
 
-def rel_err(actual: np.ndarray, expected: np.ndarray) -> float:
-    """Max-norm error relative to the max-norm of ``expected``."""
-    actual, expected = np.asarray(actual, dtype=float), np.asarray(expected, dtype=float)
-    return float(np.max(np.abs(actual - expected)) / np.max(np.abs(expected)))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -257,7 +256,7 @@ def test_printed_model_violates_energy_conservation() -> None:
     x0 = INITIAL_STATES[0]
     drift = {}
     for name, model in (("correct", correct), ("printed", printed)):
-        sol = _integrate(lambda t, x, model=model: model.dynamics(x, zero), x0, 1.0)
+        sol = _integrate(lambda t, x: model.dynamics(x, zero), x0, 1.0)
         drift[name] = np.max(np.abs([correct.energy(x) - correct.energy(x0) for x in sol.y.T]))
     assert drift["printed"] >= 10.0
     assert drift["printed"] >= 1e9 * drift["correct"]
@@ -270,8 +269,8 @@ def test_printed_model_violates_energy_conservation() -> None:
 # ---------------------------------------------------------------------------------------------
 
 
-def _with(field: str, value: object) -> dict[str, object]:
-    values: dict[str, object] = dict(PARAMS["arbitrary"].as_dict())
+def _with(field: str, value: object) -> dict[str, Any]:
+    values: dict[str, Any] = dict(PARAMS["arbitrary"].as_dict())
     values[field] = value
     return values
 
@@ -414,7 +413,7 @@ def test_rust_matches_reference() -> None:
     rng = np.random.default_rng(5)
     worst: dict[str, float] = {}
 
-    def check(name: str, actual: object, expected: object) -> None:
+    def check(name: str, actual: npt.ArrayLike, expected: npt.ArrayLike) -> None:
         worst[name] = max(worst.get(name, 0.0), rel_err(actual, expected))
 
     for x, u in zip(*random_states(rng, 1000)):

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import inspect
 import math
+from collections.abc import Callable
+from typing import Any
 from importlib import resources
 from pathlib import Path
 
@@ -87,7 +89,7 @@ def test_min_jerk_steps_and_sinusoids() -> None:
 
 
 def test_same_seed_same_run(leg: exohinf.Exoskeleton, pd: exohinf.PdGravityController) -> None:
-    kw = {"noise_std": [1e-3, 2e-3], "disturbance": exohinf.Disturbance.noise(1.0, 10.0), "seed": 5}
+    kw: dict[str, Any] = {"noise_std": [1e-3, 2e-3], "disturbance": exohinf.Disturbance.noise(1.0, 10.0), "seed": 5}
     a = exohinf.simulate(leg, pd, hold([0.1, 0.2]), 2.0, **kw)
     b = exohinf.simulate(leg, pd, hold([0.1, 0.2]), 2.0, **kw)
     c = exohinf.simulate(leg, pd, hold([0.1, 0.2]), 2.0, **(kw | {"seed": 6}))
@@ -161,7 +163,7 @@ def test_metrics_integrals_match_numpy(leg: exohinf.Exoskeleton, pd: exohinf.PdG
     parts = [exohinf.Disturbance.step([3.0, -1.0], 0.2), exohinf.Disturbance.noise(0.5, 5.0)]
     d = parts[0] + parts[1]
     # sum() starts from 0: the same composite disturbance.
-    assert repr(sum(parts)) == repr(d)
+    assert repr(sum(parts)) == repr(d)  # type: ignore[arg-type]  # the stub's __radd__ takes only the literal 0
     with pytest.raises(TypeError):
         1 + parts[0]  # type: ignore[operator]
     run = exohinf.simulate(leg, pd, scenarios.setpoint1().reference, 1.5, disturbance=d, seed=2)
@@ -269,7 +271,7 @@ def test_gait_references_come_from_the_packaged_data() -> None:
 def test_signatures_show_the_defaults_the_calls_use() -> None:
     """help() and inspect.signature show every default (no ``...``), and each is the value a
     call without the argument gets."""
-    window_ends = {
+    window_ends: dict[Callable[..., exohinf.Fault], tuple[Any, ...]] = {
         exohinf.Fault.dropout: (0.5,),
         exohinf.Fault.stuck: ("hip", 0.5),
         exohinf.Fault.actuator_saturation: (20.0,),
