@@ -68,19 +68,18 @@ pub fn apply_realtime(options: &LoopOptions) -> RtSetup {
             }
         }
     };
-    let scheduler = match options.fifo_priority {
-        None => "SCHED_OTHER (SCHED_FIFO not requested)".to_string(),
+    let (scheduler, fifo) = match options.fifo_priority {
+        None => ("SCHED_OTHER (SCHED_FIFO not requested)".to_string(), false),
         Some(priority) => {
             let param = libc::sched_param { sched_priority: priority };
             // SAFETY: a valid sched_param for the calling thread (pid 0).
             if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } == 0 {
-                format!("SCHED_FIFO priority {priority}")
+                (format!("SCHED_FIFO priority {priority}"), true)
             } else {
-                format!("SCHED_OTHER ({})", os_error("sched_setscheduler(SCHED_FIFO)"))
+                (format!("SCHED_OTHER ({})", os_error("sched_setscheduler(SCHED_FIFO)")), false)
             }
         }
     };
-    let fifo = options.fifo_priority.is_some() && scheduler.starts_with("SCHED_FIFO");
     let warning = if fifo { rt_throttling_warning(options, read_rt_budget()) } else { None };
     RtSetup { cpu_pinning, scheduler, warning }
 }
