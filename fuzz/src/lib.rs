@@ -147,16 +147,12 @@ fn check_solution<const N: usize>(
     if finite(&f) {
         let f = DMatrix::from_column_slice(N, N, f.as_slice());
         if let Some(schur) = nalgebra::Schur::try_new(f.clone(), f64::EPSILON, 100_000) {
-            let eigenvalues = schur.complex_eigenvalues();
-            let Some(rightmost) = eigenvalues.iter().copied().max_by(|a, b| a.re.total_cmp(&b.re)) else {
-                return;
-            };
+            let rightmost = schur.complex_eigenvalues().iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max);
             let norm = f.norm();
-            let tolerance = eigenvalue_uncertainty(eigenvalues.as_slice(), rightmost, norm);
+            let tolerance = eigenvalue_uncertainty(&f, rightmost, norm);
             assert!(
-                rightmost.re <= tolerance,
-                "A - SP not Hurwitz: max Re = {:e} (norm {norm:e}, uncertainty {tolerance:e})",
-                rightmost.re
+                rightmost <= tolerance,
+                "A - SP not Hurwitz: max Re = {rightmost:e} (norm {norm:e}, uncertainty {tolerance:e})"
             );
         }
     }
@@ -168,21 +164,28 @@ fn check_solution<const N: usize>(
     }
 }
 
-/// How far right of the true one the computed `rightmost` eigenvalue of F may sit. nalgebra's
-/// Schur form is backward stable: its eigenvalues are exact for F + E with ‖E‖ ≈ ε‖F‖, which moves
-/// an eigenvalue of an m-fold (nearly defective) cluster by up to ≈ (ε)^(1/m)·‖F‖. Fuzzing found
-/// both: a double cluster (regressions/riccati-near-defective-closed-loop: solver −4.2e-9,
-/// nalgebra +7.2e-9 at ‖F‖ = 1.7) and a triple one (regressions/riccati-defective-triple-cluster:
-/// F lower triangular with diagonal −3.6e-8, −5.8e-7, −4.8e-7, so Hurwitz, and nalgebra's
-/// rightmost eigenvalue +4.6e-6 at ‖F‖ = 5.2). m is the largest cluster size whose radius
-/// 2(64ε)^(1/m)‖F‖ around the rightmost eigenvalue holds m computed eigenvalues; an isolated
-/// eigenvalue gets 1e-7‖F‖.
-fn eigenvalue_uncertainty(eigenvalues: &[nalgebra::Complex<f64>], rightmost: nalgebra::Complex<f64>, norm: f64) -> f64 {
-    (2..=eigenvalues.len())
-        .rev()
-        .map(|m| (m, 2.0 * (64.0 * f64::EPSILON).powf(1.0 / m as f64) * norm))
-        .find(|&(m, radius)| eigenvalues.iter().filter(|z| (**z - rightmost).norm() <= radius).count() >= m)
-        .map_or(1e-7 * norm, |(_, radius)| radius)
+/// How far right of the true one the computed rightmost eigenvalue of F may sit. nalgebra's
+/// Schur form is backward stable: its eigenvalues are exact for F + E with ‖E‖ a modest multiple
+/// of ε‖F‖, and an eigenvalue of an m-fold (nearly defective) cluster moves by up to
+/// ≈ (‖E‖‖F‖^(m−1))^(1/m) under such an E. The sensitivity is measured, not guessed: the spread
+/// of the rightmost real part over four fixed perturbations with ‖E‖_F ≤ 1e3·ε‖F‖ (more than
+/// the backward error), doubled; at least 1e-7‖F‖. Fuzzing found three such closed loops, all
+/// lower triangular with negative diagonals (so Hurwitz) and couplings of order ‖F‖ below it
+/// (the three inputs in fuzz/regressions): nalgebra put their rightmost eigenvalue at +7.2e-9,
+/// +7.3e-7 and +4.6e-6.
+fn eigenvalue_uncertainty(f: &DMatrix<f64>, rightmost_re: f64, norm: f64) -> f64 {
+    let n = f.nrows();
+    let eta = 1e3 * f64::EPSILON * norm / n as f64;
+    let spread = (0..4usize)
+        .filter_map(|k| {
+            // Entries in {−1, −½, 0, ½, 1}·η: ‖E‖_F ≤ n η.
+            let e = DMatrix::from_fn(n, n, |i, j| eta * (((i * 31 + j * 17 + k * 7) % 5) as f64 - 2.0) / 2.0);
+            let schur = nalgebra::Schur::try_new(f + e, f64::EPSILON, 100_000)?;
+            let moved = schur.complex_eigenvalues().iter().map(|z| z.re).fold(f64::NEG_INFINITY, f64::max);
+            Some((moved - rightmost_re).abs())
+        })
+        .fold(0.0, f64::max);
+    (1e-7 * norm).max(2.0 * spread)
 }
 
 /// Runs every entry on the data of order N and checks the contract.
