@@ -156,8 +156,12 @@ fn check_solution<const N: usize>(
             );
         }
     }
-    if settings.require_positive_definite {
-        let sym = (p + p.transpose()) * 0.5;
+    if settings.require_positive_definite && pmax > 0.0 {
+        // Scaled to unit size first: with entries near or below f64::MIN_POSITIVE (fuzzing found
+        // ‖P‖ = 1.7e-306, regressions/riccati-pd-underflow) the eigensolver's own products
+        // underflow and its eigenvalues lose all relative accuracy (−6e-312 for a P whose
+        // scaled spectrum is positive). Dividing by max |P_ij| costs at most ε per entry.
+        let sym = (p + p.transpose()) * (0.5 / pmax);
         let eig = SymmetricEigen::new(DMatrix::from_column_slice(N, N, sym.as_slice())).eigenvalues;
         let (lo, hi) = eig.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(*v), hi.max(v.abs())));
         assert!(lo >= -1e-12 * hi, "P not positive definite: eigenvalues {eig:?}");

@@ -260,18 +260,49 @@ fn accept<const NS: usize>(
             out.max_real < 0.0
         }
     };
-    let pd = if settings.spectra { Verdict::Inconclusive } else { cholesky_certificate(n, p, t1) };
+    // The positive-definiteness tests run on P·2^−k (largest entry in [½, 1)): exact, and out
+    // of the underflow range, where a P of size 1e-306 has subnormal entries and the tests'
+    // own products lose all relative accuracy (fuzzing: regressions/riccati-pd-underflow).
+    let k = scale_to_unit(n, p, t2);
+    let pd = if settings.spectra { Verdict::Inconclusive } else { cholesky_certificate(n, t2.rb(), t1) };
     out.pd = match pd {
         Verdict::Yes => true,
         Verdict::No => false,
         Verdict::Inconclusive => {
-            let (lo, hi) = eigen_range(n, p, t1, d, e)?;
-            out.lo = lo;
-            out.hi = hi;
+            let (lo, hi) = eigen_range(n, t2.rb(), t1, d, e)?;
+            (out.lo, out.hi) = (times_pow2(lo, k), times_pow2(hi, k));
             positive_definite(settings, lo, hi)
         }
     };
     Ok(out)
+}
+
+/// 2^j, exactly, for −1022 ≤ j ≤ 1023.
+fn pow2(j: i32) -> f64 {
+    f64::from_bits(((1023 + j) as u64) << 52)
+}
+
+/// x·2^k in two exact halves (k up to ±1074 would overflow a single power of two).
+fn times_pow2(x: f64, k: i32) -> f64 {
+    x * pow2(k / 2) * pow2(k - k / 2)
+}
+
+/// `out` = P·2^−k with k the binary exponent of max |P_ij| (P copied when it is zero or not
+/// finite: k = 0); returns k.
+fn scale_to_unit<const NS: usize>(n: usize, p: MatRef<'_, NS>, out: &mut MatMut<'_, NS>) -> i32 {
+    let mut big = 0.0f64;
+    for j in 0..n {
+        for i in 0..n {
+            big = big.max(p[(i, j)].abs());
+        }
+    }
+    let k = if big > 0.0 && big.is_finite() { libm::frexp(big).1 } else { 0 };
+    for j in 0..n {
+        for i in 0..n {
+            out[(i, j)] = times_pow2(p[(i, j)], -k);
+        }
+    }
+    k
 }
 
 struct Acceptance {
