@@ -23,8 +23,7 @@ impl TorqueLimit {
         if !u.iter().all(|v| v.is_finite()) {
             return Command { status: ControlStatus::NonFiniteInput, ..Command::default() };
         }
-        let l = self.0;
-        Command { torque: Vec2::new(u[0].clamp(-l[0], l[0]), u[1].clamp(-l[1], l[1])), ..Command::default() }
+        Command { torque: crate::control::saturate(u, self.0), ..Command::default() }
     }
 }
 
@@ -91,7 +90,7 @@ impl JointController for SlidingMode {
         let (q, dq) = split(x_hat);
         let (e, de) = (q - reference.q, dq - reference.dq);
         let s = de + self.lambda.component_mul(&e);
-        let sat = Vec2::new((s[0] / self.boundary[0]).clamp(-1.0, 1.0), (s[1] / self.boundary[1]).clamp(-1.0, 1.0));
+        let sat = crate::control::saturate(s.component_div(&self.boundary), Vec2::repeat(1.0));
         let v = reference.ddq - self.lambda.component_mul(&de) - self.gain.component_mul(&sat);
         self.limit.command(self.model.inverse_dynamics(&q, &dq, &v))
     }

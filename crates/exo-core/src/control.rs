@@ -51,6 +51,11 @@ pub struct Diagnostics {
     pub path: u8,
 }
 
+/// u limited joint by joint to [−limit, limit] (a NaN entry stays NaN for the caller's check).
+pub(crate) fn saturate(u: Vec2, limit: Vec2) -> Vec2 {
+    Vec2::new(crate::float::clamp(u[0], -limit[0], limit[0]), crate::float::clamp(u[1], -limit[1], limit[1]))
+}
+
 /// One controller output.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct Command {

@@ -21,6 +21,20 @@ pub(crate) fn sqrt(x: f64) -> f64 {
     }
 }
 
+/// x limited to [lo, hi] as `f64::clamp` does for lo ≤ hi (a NaN x stays NaN), without its
+/// panic on lo > hi or a NaN bound: the bounds come from validated settings, and this keeps
+/// the real-time path free of panic branches (tests/no_panic.rs).
+#[inline(always)]
+pub(crate) fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
+    if x < lo {
+        lo
+    } else if x > hi {
+        hi
+    } else {
+        x
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #[test]
@@ -31,5 +45,14 @@ mod tests {
         assert_eq!(super::sqrt(-0.0).to_bits(), (-0.0f64).to_bits());
         assert!(super::sqrt(-1.0).is_nan() && super::sqrt(f64::NAN).is_nan());
         assert_eq!(super::sqrt(f64::INFINITY), f64::INFINITY);
+    }
+
+    #[test]
+    fn clamp_matches_std_and_keeps_nan() {
+        for x in [-3.0, -1.0, 0.0, 0.5, 1.0, 7.0, f64::INFINITY, f64::NEG_INFINITY] {
+            assert_eq!(super::clamp(x, -1.0, 1.0), x.clamp(-1.0, 1.0), "x = {x}");
+        }
+        assert!(super::clamp(f64::NAN, -1.0, 1.0).is_nan());
+        assert_eq!(super::clamp(0.5, 1.0, -1.0), 1.0); // std would panic
     }
 }

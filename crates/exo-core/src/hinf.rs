@@ -252,8 +252,7 @@ impl HinfController {
     }
 
     fn saturate(&self, u: Vec2) -> Vec2 {
-        let lim = self.settings.torque_limit;
-        Vec2::new(u[0].clamp(-lim[0], lim[0]), u[1].clamp(-lim[1], lim[1]))
+        crate::control::saturate(u, self.settings.torque_limit)
     }
 }
 

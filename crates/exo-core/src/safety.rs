@@ -362,8 +362,7 @@ impl<C> Safe<C> {
     }
 
     fn saturate(&self, u: Vec2) -> Vec2 {
-        let l = self.settings.torque_limit;
-        Vec2::new(u[0].clamp(-l[0], l[0]), u[1].clamp(-l[1], l[1]))
+        crate::control::saturate(u, self.settings.torque_limit)
     }
 
     fn fault_command(&mut self, flags: SafetyFlags) -> Command {
@@ -384,7 +383,7 @@ impl<C> Safe<C> {
         for j in 0..2 {
             let (lo, hi) = (s.q_min[j] + s.barrier_margin, s.q_max[j] - s.barrier_margin);
             if !(lo..=hi).contains(&reference.q[j]) {
-                out.q[j] = reference.q[j].clamp(lo, hi);
+                out.q[j] = crate::float::clamp(reference.q[j], lo, hi);
                 out.dq[j] = 0.0;
                 out.ddq[j] = 0.0;
                 *flags |= SafetyFlags::REFERENCE_CLAMPED;
@@ -456,7 +455,7 @@ impl<C: JointController> JointController for Safe<C> {
         }
         let step = self.settings.torque_rate_limit * self.settings.dt;
         let delta = saturated - self.last_torque;
-        let limited = Vec2::new(delta[0].clamp(-step[0], step[0]), delta[1].clamp(-step[1], step[1]));
+        let limited = crate::control::saturate(delta, step);
         if limited != delta {
             flags |= SafetyFlags::RATE_LIMITED;
         }

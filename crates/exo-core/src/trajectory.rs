@@ -290,31 +290,41 @@ impl<'a> CubicSpline<'a> {
     /// (S, S', S'') of joint j on interval i at t.
     fn eval(&self, j: usize, i: usize, t: f64) -> (f64, f64, f64) {
         let (y, m) = (self.y[j], self.m[j]);
-        let h = self.t[i + 1] - self.t[i];
-        let (a, b) = (self.t[i + 1] - t, t - self.t[i]);
-        let q = (m[i] * a * a * a + m[i + 1] * b * b * b) / (6.0 * h)
-            + (y[i] / h - m[i] * h / 6.0) * a
-            + (y[i + 1] / h - m[i + 1] * h / 6.0) * b;
-        let dq = (m[i + 1] * b * b - m[i] * a * a) / (2.0 * h) + (y[i + 1] - y[i]) / h - (m[i + 1] - m[i]) * h / 6.0;
-        let ddq = (m[i] * a + m[i + 1] * b) / h;
+        let (t0, t1) = (entry(self.t, i), entry(self.t, i + 1));
+        let (y0, y1, m0, m1) = (entry(y, i), entry(y, i + 1), entry(m, i), entry(m, i + 1));
+        let h = t1 - t0;
+        let (a, b) = (t1 - t, t - t0);
+        let q =
+            (m0 * a * a * a + m1 * b * b * b) / (6.0 * h) + (y0 / h - m0 * h / 6.0) * a + (y1 / h - m1 * h / 6.0) * b;
+        let dq = (m1 * b * b - m0 * a * a) / (2.0 * h) + (y1 - y0) / h - (m1 - m0) * h / 6.0;
+        let ddq = (m0 * a + m1 * b) / h;
         (q, dq, ddq)
     }
+}
+
+/// Entry k of a knot slice, NaN when out of range: that cannot happen after
+/// [`CubicSpline::new`]'s checks, and a NaN reference would latch the safety layer's
+/// non-finite fault where an index panic would stop the loop (tests/no_panic.rs).
+fn entry(s: &[f64], k: usize) -> f64 {
+    s.get(k).copied().unwrap_or(f64::NAN)
 }
 
 impl Trajectory for CubicSpline<'_> {
     fn at(&self, t: f64) -> RefPoint {
         let n = self.t.len();
-        let (first, last) = (self.t[0], self.t[n - 1]);
+        let last_knot = n.saturating_sub(1);
+        let (first, last) = (entry(self.t, 0), entry(self.t, last_knot));
         let t = match self.end {
             SplineEnd::Periodic => {
                 let period = last - first;
-                first + (t - first - period * libm::floor((t - first) / period)).clamp(0.0, period)
+                first + crate::float::clamp(t - first - period * libm::floor((t - first) / period), 0.0, period)
             }
             SplineEnd::Natural if t.is_nan() || t < first => return self.hold(0),
-            SplineEnd::Natural if t > last => return self.hold(n - 1),
+            SplineEnd::Natural if t > last => return self.hold(last_knot),
             SplineEnd::Natural => t,
         };
-        let i = self.t.partition_point(|&k| k <= t).clamp(1, n - 1) - 1;
+        // The interval [t_i, t_i+1] holding t, i in 0..n − 1 (n ≥ 2 knots).
+        let i = self.t.partition_point(|&k| k <= t).min(last_knot).max(1) - 1;
         let mut p = RefPoint::default();
         for j in 0..2 {
             (p.q[j], p.dq[j], p.ddq[j]) = self.eval(j, i, t);
@@ -326,7 +336,7 @@ impl Trajectory for CubicSpline<'_> {
 impl CubicSpline<'_> {
     /// The knot value `k` held with zero derivatives (natural ends, outside the span).
     fn hold(&self, k: usize) -> RefPoint {
-        RefPoint { q: Vec2::new(self.y[0][k], self.y[1][k]), ..RefPoint::default() }
+        RefPoint { q: Vec2::new(entry(self.y[0], k), entry(self.y[1], k)), ..RefPoint::default() }
     }
 }
 

@@ -5,7 +5,9 @@
 //! compile-time constants, so with the engine instantiated at n = LD every loop bound is a
 //! constant and the compiler folds the index arithmetic and drops the bounds checks; the
 //! solver's entry points check once that n fits the capacity, so every index below is in range
-//! by construction (the bounds checks that remain cannot fire).
+//! by construction. Where the compiler cannot see that, the indexing clamps to the storage
+//! instead of checking: no path of the solver can panic, and the integration test
+//! `tests/no_panic.rs` proves it at link time (a debug build asserts the indices instead).
 
 use core::ops::{Index, IndexMut};
 
@@ -35,10 +37,10 @@ impl<'a, const LD: usize, const NC: usize> MatMut<'a, LD, NC> {
         MatRef { cols: self.cols }
     }
 
-    /// Column `j`, rows `r0..r1`, as a contiguous slice.
+    /// Column `j`, rows `r0..r1`, as a contiguous slice (empty when out of range).
     #[inline(always)]
     pub(crate) fn col_mut(&mut self, j: usize, r0: usize, r1: usize) -> &mut [f64] {
-        &mut self.cols[j][r0..r1]
+        self.cols.get_mut(j).and_then(|c| c.get_mut(r0..r1)).unwrap_or_default()
     }
 
     /// Columns `c0..c1` (empty when out of range).
@@ -48,10 +50,20 @@ impl<'a, const LD: usize, const NC: usize> MatMut<'a, LD, NC> {
     }
 }
 
+/// (i, j) clamped into the LD × NC storage: the identity on every index the solver forms (a
+/// debug build asserts that), and a proof of range to the compiler where it cannot see one —
+/// one compare-and-move in place of a bounds check that would end in a panic.
+#[inline(always)]
+fn clamped<const LD: usize, const NC: usize>(i: usize, j: usize) -> (usize, usize) {
+    debug_assert!(i < LD && j < NC, "index ({i}, {j}) outside {LD}×{NC}");
+    (i.min(LD.saturating_sub(1)), j.min(NC.saturating_sub(1)))
+}
+
 impl<const LD: usize, const NC: usize> Index<(usize, usize)> for MatRef<'_, LD, NC> {
     type Output = f64;
     #[inline(always)]
     fn index(&self, (i, j): (usize, usize)) -> &f64 {
+        let (i, j) = clamped::<LD, NC>(i, j);
         &self.cols[j][i]
     }
 }
@@ -60,6 +72,7 @@ impl<const LD: usize, const NC: usize> Index<(usize, usize)> for MatMut<'_, LD, 
     type Output = f64;
     #[inline(always)]
     fn index(&self, (i, j): (usize, usize)) -> &f64 {
+        let (i, j) = clamped::<LD, NC>(i, j);
         &self.cols[j][i]
     }
 }
@@ -67,6 +80,7 @@ impl<const LD: usize, const NC: usize> Index<(usize, usize)> for MatMut<'_, LD, 
 impl<const LD: usize, const NC: usize> IndexMut<(usize, usize)> for MatMut<'_, LD, NC> {
     #[inline(always)]
     fn index_mut(&mut self, (i, j): (usize, usize)) -> &mut f64 {
+        let (i, j) = clamped::<LD, NC>(i, j);
         &mut self.cols[j][i]
     }
 }
@@ -306,6 +320,8 @@ pub(crate) fn solve_small(dim: usize, mut k: [[f64; 4]; 4], mut b: [f64; 4], smi
                 }
             }
         }
+        // ip, jp < dim ≤ 4; `min` shows the compiler that the swaps stay in range.
+        let (ip, jp) = (ip.min(3), jp.min(3));
         k.swap(i, ip);
         b.swap(i, ip);
         if jp != i {
@@ -337,22 +353,25 @@ pub(crate) fn solve_small(dim: usize, mut k: [[f64; 4]; 4], mut b: [f64; 4], smi
         x[i] = s / k[i][i];
     }
     let mut out = [0.0; 4];
-    for i in 0..dim {
-        out[perm[i]] = x[i];
+    for (xi, &p) in x.iter().zip(&perm).take(dim) {
+        if let Some(o) = out.get_mut(p) {
+            *o = *xi;
+        }
     }
     (out, perturbed)
 }
 
 /// Eigenvalues of the symmetric n×n matrix `a` (destroyed): Householder tridiagonalization,
 /// then the implicit symmetric QR iteration with Wilkinson shifts (Golub & Van Loan, alg. 8.3.3),
-/// eigenvalues only. `d` and `e` (length ≥ n) are workspace; on return `d[..n]` holds the
+/// eigenvalues only. `d` and `e` are workspace; on return `d[..n]` holds the
 /// eigenvalues (unsorted). `Err(())` if the iteration cap (30 n steps) is hit.
 pub(crate) fn symmetric_eigenvalues<const LD: usize>(
     n: usize,
     a: &mut MatMut<'_, LD>,
-    d: &mut [f64],
-    e: &mut [f64],
+    d: &mut [f64; LD],
+    e: &mut [f64; LD],
 ) -> Result<(), ()> {
+    let n = n.min(LD);
     if n == 0 {
         return Ok(());
     }

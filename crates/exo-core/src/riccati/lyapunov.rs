@@ -166,12 +166,14 @@ fn kronecker<const LD: usize>(
     let dim = n * (n + 1) / 2;
     // Row (i, j), i ≤ j: Σ_l F_li x_lj + Σ_l x_il F_lj = C_ij.
     let mut k = [[0.0f64; KDIM]; KDIM + 1];
+    // Every packed index is < KDIM; `min` shows it to the compiler (no bounds check to panic).
+    let packed = |p: usize, q: usize| PACKED[p][q].min(KDIM - 1);
     for j in 0..n {
         for i in 0..=j {
-            let row = PACKED[i][j];
+            let row = packed(i, j);
             for l in 0..n {
-                k[PACKED[l][j]][row] += f[(l, i)];
-                k[PACKED[i][l]][row] += f[(l, j)];
+                k[packed(l, j)][row] += f[(l, i)];
+                k[packed(i, l)][row] += f[(l, j)];
             }
             k[KDIM][row] = c[(i, j)];
         }

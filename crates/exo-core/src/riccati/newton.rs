@@ -23,7 +23,8 @@ pub(crate) struct Equation<'a, const LD: usize> {
 }
 
 impl<'a, const LD: usize> Equation<'a, LD> {
-    pub(crate) fn new(n: usize, a: MatRef<'a, LD>, s: MatRef<'a, LD>, q: MatRef<'a, LD>) -> Self {
+    pub(crate) fn new(a: MatRef<'a, LD>, s: MatRef<'a, LD>, q: MatRef<'a, LD>) -> Self {
+        let n = LD;
         Self {
             a,
             s,
@@ -146,11 +147,11 @@ pub(crate) struct Counters {
 /// One Newton step from P, given `w.res` filled by [`residual`] at P: P ← P + Δ with
 /// (A − SP)ᵀΔ + Δ(A − SP) = −R(P). `Err(())` when the Lyapunov solve fails.
 pub(crate) fn step<const LD: usize>(
-    n: usize,
     p: &mut MatMut<'_, LD>,
     w: &mut NewtonWork<'_, LD>,
     counters: &mut Counters,
 ) -> Result<(), ()> {
+    let n = LD;
     for j in 0..n {
         for i in 0..n {
             w.res.r[(i, j)] = -w.res.r[(i, j)];
@@ -232,7 +233,7 @@ pub(crate) fn iterate<const LD: usize>(
         if steps >= max_steps {
             return Err(());
         }
-        step(n, p, w, counters)?;
+        step(p, w, counters)?;
         prev_step = last_step;
         last_step = dense::frobenius(n, n, w.delta.rb()) / dense::frobenius(n, n, p.rb()).max(f64::MIN_POSITIVE);
         steps += 1;

@@ -432,8 +432,7 @@ pub(crate) fn hqr<const LD: usize>(
                     }
                 }
                 let mut alpha = v[0];
-                let (tail, _) = v.split_at_mut(nr);
-                let t1 = larfg(&mut alpha, &mut tail[1..]);
+                let t1 = larfg(&mut alpha, v.get_mut(1..nr).unwrap_or_default());
                 v[0] = alpha;
                 if k > m {
                     h[(k, k - 1)] = v[0];
@@ -498,6 +497,8 @@ pub(crate) fn hqr<const LD: usize>(
 /// TL X − X TR = B with TL n1×n1 at (j1, j1), TR n2×n2 at (j1+n1, j1+n1) and B the n1×n2 block
 /// between them, all read from the local copy `d` (4×4, ld 4). Returns X (row-major 2×2).
 fn sylvester_swap(d: &[[f64; 4]; 4], n1: usize, n2: usize) -> [[f64; 2]; 2] {
+    // Block orders are 1 or 2.
+    let (n1, n2) = (n1.min(2), n2.min(2));
     let dim = n1 * n2;
     let mut k = [[0.0f64; 4]; 4];
     let mut rhs = [0.0f64; 4];
@@ -570,10 +571,7 @@ fn reflect_right<const LD: usize, const R: usize>(
     c0: usize,
 ) {
     let Some(cols) = t.columns_mut(c0, c0 + R).first_chunk_mut::<R>() else { return };
-    if r1 > LD {
-        return;
-    }
-    for i in r0..r1 {
+    for i in r0..r1.min(LD) {
         let mut dot = 0.0;
         for r in 0..R {
             dot += v[r] * cols[r][i];

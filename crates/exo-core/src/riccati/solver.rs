@@ -61,7 +61,7 @@ pub(crate) fn solve<const NS: usize, const MS: usize>(
     if !(dense::all_finite(n, n, inputs.a) && dense::all_finite(n, n, inputs.s) && dense::all_finite(n, n, inputs.q)) {
         return Err(RiccatiError::NonFiniteInput);
     }
-    let eq = Equation::new(n, inputs.a, inputs.s, inputs.q);
+    let eq = Equation::new(inputs.a, inputs.s, inputs.q);
     let mut counters = Counters::default();
     if let Some(p0) = inputs.warm {
         if dense::all_finite(n, n, p0) {
@@ -99,8 +99,8 @@ fn eigen_range<const NS: usize>(
     n: usize,
     p: MatRef<'_, NS>,
     t: &mut MatMut<'_, NS>,
-    d: &mut [f64],
-    e: &mut [f64],
+    d: &mut [f64; NS],
+    e: &mut [f64; NS],
 ) -> Result<(f64, f64), RiccatiError> {
     dense::copy(n, n, p, t);
     dense::symmetric_eigenvalues(n, t, d, e)
@@ -245,8 +245,8 @@ fn accept<const NS: usize>(
     ac: MatRef<'_, NS>,
     t1: &mut MatMut<'_, NS>,
     t2: &mut MatMut<'_, NS>,
-    d: &mut [f64],
-    e: &mut [f64],
+    d: &mut [f64; NS],
+    e: &mut [f64; NS],
     settings: &RiccatiSettings,
     counters: &mut Counters,
 ) -> Result<Acceptance, RiccatiError> {
@@ -467,7 +467,7 @@ fn cold<const NS: usize, const MS: usize>(
         // level is mostly rounding noise), kept when it lowers that accurate residual.
         dense::copy(n, n, p.rb(), &mut spare);
         let before = newton::residual_norm_accurate(eq, p.rb(), &mut nw.res.r, &mut nw.delta, &mut nw.lyap.t);
-        let stepped = newton::step(n, p, &mut nw, &mut counters).is_ok();
+        let stepped = newton::step(p, &mut nw, &mut counters).is_ok();
         if stepped {
             let after = newton::residual_norm_accurate(eq, p.rb(), &mut nw.res.r, &mut nw.delta, &mut nw.lyap.t);
             refined = after < before;
