@@ -43,11 +43,28 @@ pub(crate) struct LyapunovInfo {
 pub(crate) const KRONECKER_MAX_ORDER: usize = 4;
 const KDIM: usize = KRONECKER_MAX_ORDER * (KRONECKER_MAX_ORDER + 1) / 2;
 
-/// Workspace of a Lyapunov solve: three n×n blocks.
+/// Workspace of a Lyapunov solve: three n×n blocks, and the last Kronecker factorization
+/// (for [`resolve`]).
 pub(crate) struct LyapunovWork<'a, const LD: usize> {
     pub t: MatMut<'a, LD>,
     pub u: MatMut<'a, LD>,
     pub w: MatMut<'a, LD>,
+    pub lu: KroneckerLu,
+}
+
+/// The eliminated symmetric Kronecker system of the last F (n ≤ 4): multipliers and U in the
+/// columns of `k` (the right-hand side's column `KDIM` is scratch), the row interchanges in
+/// `piv`; `dim` 0 until a factorization succeeded.
+pub(crate) struct KroneckerLu {
+    k: [[f64; KDIM]; KDIM + 1],
+    piv: [usize; KDIM],
+    dim: usize,
+}
+
+impl KroneckerLu {
+    pub(crate) fn new() -> Self {
+        Self { k: [[0.0; KDIM]; KDIM + 1], piv: [0; KDIM], dim: 0 }
+    }
 }
 
 /// Solves Fᵀ X + X F = C for the n×n `f` and symmetric `c`, writing X into `x`.
@@ -58,11 +75,12 @@ pub(crate) fn solve<const LD: usize>(
     x: &mut MatMut<'_, LD>,
     work: &mut LyapunovWork<'_, LD>,
 ) -> Result<LyapunovInfo, LyapunovError> {
+    work.lu.dim = 0;
     if n == LD && LD <= KRONECKER_MAX_ORDER {
-        kronecker(f, c, x)?;
+        kronecker(f, c, x, &mut work.lu)?;
         return Ok(LyapunovInfo { sweeps: 0 });
     }
-    let LyapunovWork { t, u, w } = work;
+    let LyapunovWork { t, u, w, .. } = work;
     dense::copy(n, n, f, t);
     schur::hessenberg(n, t, Some(u));
     let mut sweeps = 0;
@@ -156,16 +174,18 @@ const PACKED: [[usize; KRONECKER_MAX_ORDER]; KRONECKER_MAX_ORDER] =
 /// Fᵀ X + X F = C for n = LD ≤ [`KRONECKER_MAX_ORDER`] by the symmetric Kronecker form (the
 /// order a compile-time constant, so every loop below has constant bounds). The system is
 /// stored by columns (`k[col][row]`, the right-hand side as column `KDIM`), so that each
-/// elimination update runs down a contiguous column.
+/// elimination update runs down a contiguous column; the factorization stays in `lu`.
 fn kronecker<const LD: usize>(
     f: MatRef<'_, LD>,
     c: MatRef<'_, LD>,
     x: &mut MatMut<'_, LD>,
+    lu: &mut KroneckerLu,
 ) -> Result<(), LyapunovError> {
     let n = LD.min(KRONECKER_MAX_ORDER);
     let dim = n * (n + 1) / 2;
     // Row (i, j), i ≤ j: Σ_l F_li x_lj + Σ_l x_il F_lj = C_ij.
-    let mut k = [[0.0f64; KDIM]; KDIM + 1];
+    let KroneckerLu { k, piv, .. } = lu;
+    *k = [[0.0f64; KDIM]; KDIM + 1];
     // Every packed index is < KDIM; `min` shows it to the compiler (no bounds check to panic).
     let packed = |p: usize, q: usize| PACKED[p][q].min(KDIM - 1);
     for j in 0..n {
@@ -190,16 +210,24 @@ fn kronecker<const LD: usize>(
     let tiny = f64::EPSILON * f64::EPSILON * 4.0 * big * dim as f64;
     // One elimination step per pivot column, the column index a constant of each call so that
     // the short inner loops are fully unrolled (they were dominated by loop control).
-    eliminate::<0>(&mut k, dim, tiny)?;
-    eliminate::<1>(&mut k, dim, tiny)?;
-    eliminate::<2>(&mut k, dim, tiny)?;
-    eliminate::<3>(&mut k, dim, tiny)?;
-    eliminate::<4>(&mut k, dim, tiny)?;
-    eliminate::<5>(&mut k, dim, tiny)?;
-    eliminate::<6>(&mut k, dim, tiny)?;
-    eliminate::<7>(&mut k, dim, tiny)?;
-    eliminate::<8>(&mut k, dim, tiny)?;
-    eliminate::<9>(&mut k, dim, tiny)?;
+    eliminate::<0>(k, piv, dim, tiny)?;
+    eliminate::<1>(k, piv, dim, tiny)?;
+    eliminate::<2>(k, piv, dim, tiny)?;
+    eliminate::<3>(k, piv, dim, tiny)?;
+    eliminate::<4>(k, piv, dim, tiny)?;
+    eliminate::<5>(k, piv, dim, tiny)?;
+    eliminate::<6>(k, piv, dim, tiny)?;
+    eliminate::<7>(k, piv, dim, tiny)?;
+    eliminate::<8>(k, piv, dim, tiny)?;
+    eliminate::<9>(k, piv, dim, tiny)?;
+    lu.dim = dim;
+    back_substitute(lu, x);
+    Ok(())
+}
+
+/// X from U x = (the eliminated right-hand side in column `KDIM`), unpacked symmetric.
+fn back_substitute<const LD: usize>(lu: &KroneckerLu, x: &mut MatMut<'_, LD>) {
+    let (k, dim) = (&lu.k, lu.dim.min(KDIM));
     let mut sol = [0.0f64; KDIM];
     for r in (0..dim).rev() {
         let mut v = k[KDIM][r];
@@ -208,47 +236,88 @@ fn kronecker<const LD: usize>(
         }
         sol[r] = v / k[r][r];
     }
+    let n = LD.min(KRONECKER_MAX_ORDER);
     for j in 0..n {
         for i in 0..=j {
-            let v = sol[PACKED[i][j]];
+            let v = sol[PACKED[i][j].min(KDIM - 1)];
             x[(i, j)] = v;
             x[(j, i)] = v;
         }
     }
-    Ok(())
+}
+
+/// Fᵀ X + X F = C with the F of the last successful Kronecker solve in `work` (a chord step:
+/// the elimination replayed on the new right-hand side, ≈ 100 multiply-adds instead of ≈ 430).
+/// `false` (X untouched) when there is none.
+#[allow(clippy::needless_range_loop)] // as in `eliminate`: the index loops unroll, iterators did not
+pub(crate) fn resolve<const LD: usize>(
+    c: MatRef<'_, LD>,
+    x: &mut MatMut<'_, LD>,
+    work: &mut LyapunovWork<'_, LD>,
+) -> bool {
+    let lu = &mut work.lu;
+    let dim = lu.dim.min(KDIM);
+    if dim == 0 || LD > KRONECKER_MAX_ORDER {
+        return false;
+    }
+    let n = LD.min(KRONECKER_MAX_ORDER);
+    let mut b = [0.0f64; KDIM];
+    for j in 0..n {
+        for i in 0..=j {
+            b[PACKED[i][j].min(KDIM - 1)] = c[(i, j)];
+        }
+    }
+    // The row interchanges and eliminations in the order `eliminate` applied them.
+    for col in 0..dim {
+        b.swap(col, lu.piv[col].min(KDIM - 1));
+        let top = b[col];
+        for r in col + 1..dim {
+            b[r] -= lu.k[col][r] * top;
+        }
+    }
+    lu.k[KDIM] = b;
+    back_substitute(lu, x);
+    true
 }
 
 /// Gaussian elimination with partial pivoting on pivot column `COL` of the column-stored
-/// system `k` (order `dim`, right-hand side in column `KDIM`); nothing when COL ≥ dim.
+/// system `k` (order `dim`, right-hand side in column `KDIM`), the pivot row into `piv[COL]`;
+/// nothing when COL ≥ dim.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // index loops with constant bounds: these unroll, iterators did not
-fn eliminate<const COL: usize>(k: &mut [[f64; KDIM]; KDIM + 1], dim: usize, tiny: f64) -> Result<(), LyapunovError> {
+fn eliminate<const COL: usize>(
+    k: &mut [[f64; KDIM]; KDIM + 1],
+    piv: &mut [usize; KDIM],
+    dim: usize,
+    tiny: f64,
+) -> Result<(), LyapunovError> {
     if COL >= dim {
         return Ok(());
     }
-    let mut piv = COL;
+    let mut row = COL;
     let mut best = k[COL][COL].abs();
     for r in COL + 1..dim {
         let v = k[COL][r].abs();
         if v > best {
             best = v;
-            piv = r;
+            row = r;
         }
     }
     if !(best > tiny) {
         return Err(LyapunovError::Singular);
     }
+    piv[COL] = row;
     let (pivot_col, rest) = k.split_at_mut(COL + 1);
     let Some(multipliers) = pivot_col.last_mut() else { return Err(LyapunovError::Singular) };
-    multipliers.swap(COL, piv);
+    multipliers.swap(COL, row);
     let inv = 1.0 / multipliers[COL];
     for r in COL + 1..dim {
         multipliers[r] *= inv;
     }
-    // Columns right of the pivot and the right-hand side: those left of it are never read
-    // again.
+    // Columns right of the pivot and the right-hand side. The multiplier columns left of it are
+    // not interchanged again: [`resolve`] replays the interchanges and eliminations in order.
     for column in rest.iter_mut() {
-        column.swap(COL, piv);
+        column.swap(COL, row);
         let top = column[COL];
         for r in COL + 1..dim {
             column[r] -= multipliers[r] * top;

@@ -23,9 +23,13 @@
 //!   a symplectic diagonal scaling ([`RiccatiSettings::balance`]).
 //! - **Warm path: Newton's method** from the previous sample's P (Newton–Kleinman in correction
 //!   form, each step a Lyapunov solve by Bartels–Stewart on the real Schur form of the closed
-//!   loop; Kronecker form for n ≤ 4). It is accepted only if within
-//!   [`RiccatiSettings::max_newton_steps`]: the relative residual reaches
-//!   [`RiccatiSettings::warm_tol`]; the steps show quadratic convergence
+//!   loop; Kronecker form for n ≤ 4). After a small step (n ≤ 4) the next one is a chord step:
+//!   the Kronecker factorization of the previous step's operator solved again for the new
+//!   residual — linear convergence at a rate ∝ the last step, so from the controller's
+//!   extrapolated start the second step lands at the rounding level at a fifth of the cost. It
+//!   is accepted only if within [`RiccatiSettings::max_newton_steps`]: the relative residual
+//!   reaches [`RiccatiSettings::warm_tol`]; the steps show convergence, quadratic after a
+//!   Newton step and linear at the observed rate after a chord step
 //!   ([`RiccatiSettings::warm_step_tol`]); the residual is ≤ 1e-13 of the terms that cancel in
 //!   it, ‖Q‖ + ‖AᵀP + PA‖ + ‖PSP‖ (evaluated in double-double when the plain evaluation cannot
 //!   resolve that); A − SP is Hurwitz (max Re λ(A − SP) < 0, the eigenvalues from the same QR
@@ -243,7 +247,7 @@ pub struct RiccatiReport {
     pub max_real_closed_loop: f64,
     /// Francis QR sweeps, all stages (Hamiltonian, Lyapunov solves, Hurwitz checks).
     pub qr_sweeps: u32,
-    /// Newton steps (warm iterations and the refinement step).
+    /// Newton steps (warm iterations, chord steps included, and the refinement step).
     pub newton_steps: u32,
     pub path: SolvePath,
     /// Reciprocal 1-norm condition number of U11 (NaN on the warm path).
@@ -289,9 +293,10 @@ pub struct RiccatiSettings {
     /// (quadratic convergence) reaches the rounding level (≈ nε for this residual), so 1e-14 is
     /// always reachable and usually costs no extra step.
     pub warm_tol: f64,
-    /// The warm path also needs quadratic convergence: with step sizes d_k = ‖Δ_k‖_F/‖P‖_F,
-    /// either d_k ≤ 1e-14 or (k ≥ 2) d_k < d_{k−1} and the predicted next correction
-    /// d_k³/d_{k−1}² ≤ `warm_step_tol`. Default 1e-12. On an ill-conditioned equation
+    /// The warm path also needs convergence: with step sizes d_k = ‖Δ_k‖_F/‖P‖_F, after a
+    /// Newton step either d_k ≤ 1e-14 or (k ≥ 2) d_k < d_{k−1} and the predicted next correction
+    /// d_k³/d_{k−1}² ≤ `warm_step_tol`; after a chord step (k ≥ 2) d_k < d_{k−1} and
+    /// d_k²/d_{k−1} ≤ `warm_step_tol` (linear convergence at the observed rate). Default 1e-12. On an ill-conditioned equation
     /// (‖P‖ ≈ 2.6e6) the iterates crept with steps of ~1e-6 and were 3e-6 from the solution with
     /// an (exactly evaluated) residual of 1e-17; only the convergence rate shows it, and those
     /// cases go to the Schur method (tests/properties.rs found the case). Range (0, 1).

@@ -141,40 +141,64 @@ pub(crate) struct NewtonWork<'a, const LD: usize> {
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct Counters {
     pub sweeps: u32,
+    /// Steps taken, chord steps included.
     pub newton_steps: u32,
+    pub chord_steps: u32,
 }
 
 /// One Newton step from P, given `w.res` filled by [`residual`] at P: P ← P + Δ with
-/// (A − SP)ᵀΔ + Δ(A − SP) = −R(P). `Err(())` when the Lyapunov solve fails.
+/// (A − SP)ᵀΔ + Δ(A − SP) = −R(P). With `chord`, the Lyapunov operator of the previous step's
+/// P is used instead when its factorization is at hand (a chord step: the same fixed point,
+/// linear instead of quadratic convergence, a fraction of the cost). Returns whether the step
+/// was a chord step; `Err(())` when the Lyapunov solve fails.
 pub(crate) fn step<const LD: usize>(
     p: &mut MatMut<'_, LD>,
     w: &mut NewtonWork<'_, LD>,
+    chord: bool,
     counters: &mut Counters,
-) -> Result<(), ()> {
+) -> Result<bool, ()> {
     let n = LD;
     for j in 0..n {
         for i in 0..n {
             w.res.r[(i, j)] = -w.res.r[(i, j)];
         }
     }
-    let info = lyapunov::solve(n, w.res.ac.rb(), w.res.r.rb(), &mut w.delta, &mut w.lyap).map_err(|_| ())?;
-    counters.sweeps += info.sweeps;
+    let chord = chord && lyapunov::resolve(w.res.r.rb(), &mut w.delta, &mut w.lyap);
+    if !chord {
+        let info = lyapunov::solve(n, w.res.ac.rb(), w.res.r.rb(), &mut w.delta, &mut w.lyap).map_err(|_| ())?;
+        counters.sweeps += info.sweeps;
+    }
     counters.newton_steps += 1;
+    counters.chord_steps += u32::from(chord);
     for j in 0..n {
         for i in 0..n {
             p[(i, j)] += w.delta[(i, j)];
         }
     }
     dense::symmetrize(n, p);
-    Ok(())
+    Ok(chord)
 }
+
+/// A chord step is taken after a step of relative size at most this (its contraction factor is
+/// ≈ 2‖L⁻¹‖‖S‖‖Δ‖, L the Lyapunov operator: small for a small last step unless L is nearly
+/// singular, which the convergence test then shows) ...
+const CHORD_AFTER_STEP: f64 = 1e-4;
+/// ... and only while the chord steps contract at least this much per step; otherwise the next
+/// step refactors (a Newton step).
+const CHORD_MIN_CONTRACTION: f64 = 1e-2;
 
 /// Newton's method from the P in `p` until converged, at most `max_steps` steps. Converged
 /// means: the relative residual is ≤ `tol`, and the step sizes d_k = ‖Δ_k‖_F/‖P‖_F show
-/// quadratic convergence — either d_k ≤ 1e-14, or (k ≥ 2) d_k < d_{k−1} with the predicted next
-/// correction d_k³/d_{k−1}² ≤ `step_tol`. The residual is evaluated in double until that test
-/// passes, then confirmed in double-double ([`residual_accurate`]); if the confirmation fails,
-/// the iteration goes on with the accurate residual.
+/// convergence — after a Newton step either d_k ≤ 1e-14, or (k ≥ 2) d_k < d_{k−1} with the
+/// predicted next correction of quadratic convergence d_k³/d_{k−1}² ≤ `step_tol`; after a chord
+/// step (k ≥ 2) d_k < d_{k−1} with the prediction of linear convergence at the observed rate,
+/// d_k²/d_{k−1} ≤ `step_tol`. A step is a chord step (the last factorized Lyapunov operator
+/// reused, see [`step`]) when the previous one was at most [`CHORD_AFTER_STEP`] and, if itself a
+/// chord step, contracted by [`CHORD_MIN_CONTRACTION`]: from the controller's extrapolated start
+/// the second step is a chord step that lands at the rounding level like a Newton step would.
+/// The residual is evaluated in double until the convergence test passes, then confirmed in
+/// double-double ([`residual_accurate`]); if the confirmation fails, the iteration goes on with
+/// the accurate residual.
 ///
 /// Both tests are needed: on an ill-conditioned equation (‖P‖ ≈ 2.6e6, S indefinite) the
 /// iterates crept towards the solution with steps of ~1e-6 and were still 3e-6 away when their
@@ -194,6 +218,7 @@ pub(crate) fn iterate<const LD: usize>(
     let n = LD;
     let mut steps = 0;
     let (mut prev_step, mut last_step) = (f64::INFINITY, f64::INFINITY);
+    let mut last_was_chord = false;
     let mut accurate = false;
     loop {
         let r = if accurate {
@@ -207,11 +232,15 @@ pub(crate) fn iterate<const LD: usize>(
         let norm_p = dense::frobenius(n, n, p.rb());
         // The cheap bound's relative residual is ≤ the exact one: only when it passes is the
         // exact scale worth computing.
-        let quadratic = last_step <= 1e-14
-            || (steps >= 2
-                && last_step < prev_step
-                && last_step * last_step * last_step <= step_tol * prev_step * prev_step);
-        if quadratic && r <= tol * eq.bound(norm_p) {
+        let converged = if last_was_chord {
+            steps >= 2 && last_step < prev_step && last_step * last_step <= step_tol * prev_step
+        } else {
+            last_step <= 1e-14
+                || (steps >= 2
+                    && last_step < prev_step
+                    && last_step * last_step * last_step <= step_tol * prev_step * prev_step)
+        };
+        if converged && r <= tol * eq.bound(norm_p) {
             let componentwise = scale(eq, p.rb(), &mut w.delta, &mut w.lyap.t).max(f64::MIN_POSITIVE);
             let rel = r / componentwise;
             if rel <= tol {
@@ -233,7 +262,9 @@ pub(crate) fn iterate<const LD: usize>(
         if steps >= max_steps {
             return Err(());
         }
-        step(p, w, counters)?;
+        let chord =
+            last_step <= CHORD_AFTER_STEP && (!last_was_chord || last_step <= CHORD_MIN_CONTRACTION * prev_step);
+        last_was_chord = step(p, w, chord, counters)?;
         prev_step = last_step;
         last_step = dense::frobenius(n, n, w.delta.rb()) / dense::frobenius(n, n, p.rb()).max(f64::MIN_POSITIVE);
         steps += 1;

@@ -2,7 +2,7 @@
 //! fixed-size ([`super::solve`]) and the fixed-capacity dynamic ([`super::solve_dyn`]) entries.
 
 use super::dense::{self, MatMut, MatRef};
-use super::lyapunov::LyapunovWork;
+use super::lyapunov::{KroneckerLu, LyapunovWork};
 use super::newton::{self, Counters, Equation, NewtonWork, ResidualWork};
 use super::schur;
 use super::{RiccatiError, RiccatiReport, RiccatiSettings, SolvePath, Stage, Unstable};
@@ -329,7 +329,8 @@ fn warm<const NS: usize, const MS: usize>(
     let n = NS;
     let [sp, ac, r, delta, t, u, w, mut spare] = blocks(&mut work.small);
     let [d, e, _, _] = &mut work.v;
-    let mut nw = NewtonWork { res: ResidualWork { sp, ac, r }, delta, lyap: LyapunovWork { t, u, w } };
+    let mut nw =
+        NewtonWork { res: ResidualWork { sp, ac, r }, delta, lyap: LyapunovWork { t, u, w, lu: KroneckerLu::new() } };
     let residual =
         newton::iterate(eq, p, settings.max_newton_steps, settings.warm_tol, settings.warm_step_tol, &mut nw, counters)
             .ok()?;
@@ -459,7 +460,8 @@ fn cold<const NS: usize, const MS: usize>(
     }
 
     let [sp, ac, r, delta, t, u, w, mut spare] = blocks(small);
-    let mut nw = NewtonWork { res: ResidualWork { sp, ac, r }, delta, lyap: LyapunovWork { t, u, w } };
+    let mut nw =
+        NewtonWork { res: ResidualWork { sp, ac, r }, delta, lyap: LyapunovWork { t, u, w, lu: KroneckerLu::new() } };
     let mut residual = newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t);
     let mut refined = false;
     if settings.refine && residual > settings.refine_above {
@@ -467,7 +469,7 @@ fn cold<const NS: usize, const MS: usize>(
         // level is mostly rounding noise), kept when it lowers that accurate residual.
         dense::copy(n, n, p.rb(), &mut spare);
         let before = newton::residual_norm_accurate(eq, p.rb(), &mut nw.res.r, &mut nw.delta, &mut nw.lyap.t);
-        let stepped = newton::step(p, &mut nw, &mut counters).is_ok();
+        let stepped = newton::step(p, &mut nw, false, &mut counters).is_ok();
         if stepped {
             let after = newton::residual_norm_accurate(eq, p.rb(), &mut nw.res.r, &mut nw.delta, &mut nw.lyap.t);
             refined = after < before;

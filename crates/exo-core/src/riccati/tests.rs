@@ -3,6 +3,8 @@
 use nalgebra::{Complex, SMatrix};
 
 use super::dense::{MatMut, MatRef};
+use super::lyapunov::{KroneckerLu, LyapunovWork};
+use super::newton::{self, Counters, Equation, NewtonWork, ResidualWork};
 use super::*;
 use crate::types::{Mat4, Vec2, Vec4};
 use crate::{ExoParams, Exoskeleton};
@@ -242,25 +244,31 @@ fn lyapunov_case<const M: usize>(rng: &mut Lcg, trial: usize) {
     let mut t = SMatrix::<f64, M, M>::zeros();
     let mut u = SMatrix::<f64, M, M>::zeros();
     let mut w = SMatrix::<f64, M, M>::zeros();
-    let info = {
-        let mut work = lyapunov::LyapunovWork {
-            t: MatMut::new(&mut t.data.0),
-            u: MatMut::new(&mut u.data.0),
-            w: MatMut::new(&mut w.data.0),
-        };
-        ok(lyapunov::solve(
-            M,
-            MatRef::new(&f.data.0),
-            MatRef::new(&c.data.0),
-            &mut MatMut::new(&mut x.data.0),
-            &mut work,
-        ))
+    let mut work = lyapunov::LyapunovWork {
+        t: MatMut::new(&mut t.data.0),
+        u: MatMut::new(&mut u.data.0),
+        w: MatMut::new(&mut w.data.0),
+        lu: lyapunov::KroneckerLu::new(),
     };
+    let (f_ref, c_ref) = (MatRef::new(&f.data.0), MatRef::new(&c.data.0));
+    assert!(!lyapunov::resolve(c_ref, &mut MatMut::new(&mut x.data.0), &mut work), "nothing factorized yet");
+    let info = ok(lyapunov::solve(M, f_ref, c_ref, &mut MatMut::new(&mut x.data.0), &mut work));
     let res = (f.transpose() * x + x * f - c).norm() / (2.0 * f.norm() * x.norm() + c.norm());
     assert!(res < 1e-15 * M as f64, "Lyapunov residual {res:e} at n = {M}");
     assert_eq!(x, x.transpose());
     // Kronecker form up to n = 4, Bartels–Stewart (with QR sweeps) above.
     assert_eq!(info.sweeps == 0, M <= lyapunov::KRONECKER_MAX_ORDER);
+    // A second right-hand side through the kept factorization (the chord step's solve): the
+    // same bits as a fresh solve, since it replays the elimination; none to reuse above n = 4.
+    let c2 = rng.symmetric::<M>(2.0);
+    let mut again = SMatrix::<f64, M, M>::zeros();
+    let reused = lyapunov::resolve(MatRef::new(&c2.data.0), &mut MatMut::new(&mut again.data.0), &mut work);
+    assert_eq!(reused, M <= lyapunov::KRONECKER_MAX_ORDER);
+    if reused {
+        let mut fresh = SMatrix::<f64, M, M>::zeros();
+        ok(lyapunov::solve(M, f_ref, MatRef::new(&c2.data.0), &mut MatMut::new(&mut fresh.data.0), &mut work));
+        assert!(again.iter().zip(fresh.iter()).all(|(a, b)| a.to_bits() == b.to_bits()), "n = {M}");
+    }
 }
 
 #[test]
@@ -281,10 +289,13 @@ fn lyapunov_solver_residual() {
         t: MatMut::new(&mut t.data.0),
         u: MatMut::new(&mut u.data.0),
         w: MatMut::new(&mut w.data.0),
+        lu: lyapunov::KroneckerLu::new(),
     };
     let r =
         lyapunov::solve(2, MatRef::new(&f.data.0), MatRef::new(&c.data.0), &mut MatMut::new(&mut x.data.0), &mut work);
     assert_eq!(r, Err(lyapunov::LyapunovError::Singular));
+    // A failed factorization is not reused.
+    assert!(!lyapunov::resolve(MatRef::new(&c.data.0), &mut MatMut::new(&mut x.data.0), &mut work));
 }
 
 #[test]
@@ -388,6 +399,43 @@ fn exoskeleton_hinf_cold_and_warm() {
     // Balancing gives the same P.
     let balanced = ok(solve(&a2, &s2, &q, &RiccatiSettings { balance: true, ..settings }));
     assert!((balanced.p - cold2.p).norm() <= 1e-12 * cold2.p.norm());
+}
+
+/// Newton's method from `p0` through the crate-internal iteration: (P, counters).
+fn newton_from(a: &Mat4, s: &Mat4, q: &Mat4, p0: &Mat4) -> (Mat4, Counters) {
+    let (a, s, q) = (MatRef::new(&a.data.0), MatRef::new(&s.data.0), MatRef::new(&q.data.0));
+    let eq = Equation::new(a, s, q);
+    let mut p = *p0;
+    let mut blocks = [[[0.0; 4]; 4]; 7];
+    let [sp, ac, r, delta, t, u, w] = &mut blocks;
+    let mut work = NewtonWork {
+        res: ResidualWork { sp: MatMut::new(sp), ac: MatMut::new(ac), r: MatMut::new(r) },
+        delta: MatMut::new(delta),
+        lyap: LyapunovWork { t: MatMut::new(t), u: MatMut::new(u), w: MatMut::new(w), lu: KroneckerLu::new() },
+    };
+    let mut counters = Counters::default();
+    ok(newton::iterate(&eq, &mut MatMut::new(&mut p.data.0), 8, 1e-14, 1e-12, &mut work, &mut counters));
+    (p, counters)
+}
+
+#[test]
+fn newton_takes_a_chord_step_only_from_close_and_lands_on_the_schur_solution() {
+    let (a, b) = exo_linearization(&Vec4::new(0.3, 0.8, 0.6, -1.1));
+    let q = Mat4::from_diagonal(&Vec4::new(100.0, 1.0, 100.0, 1.0));
+    let s = ok(hinf_weight(&b, 0.01, 5.0, &Mat4::identity()));
+    let exact = ok(solve(&a, &s, &q, &RiccatiSettings::default())).p;
+    let bump = Mat4::from_fn(|i, j| 1.0 + 0.5 * ((i + 2 * j) % 3) as f64);
+    let bump = (bump + bump.transpose()) * 0.5;
+    // From 1e-6: a Newton step, then a chord step. From 1e-3 the first step is too large for a
+    // chord (its contraction factor would be ≈ 1e-3 × the operator's sensitivity): two Newton
+    // steps, then the chord step.
+    for (size, steps, chords) in [(1e-6, 2, 1), (1e-3, 3, 1)] {
+        let start = exact + bump.component_mul(&exact) * size;
+        let (p, counters) = newton_from(&a, &s, &q, &start);
+        let err = (p - exact).norm() / exact.norm();
+        assert!(err < 1e-14, "start {size:e}: {err:e} from the Schur solution ({counters:?})");
+        assert_eq!((counters.newton_steps, counters.chord_steps), (steps, chords), "start {size:e}");
+    }
 }
 
 #[test]
