@@ -182,7 +182,7 @@ fn kronecker<const LD: usize>(
     lu: &mut KroneckerLu,
 ) -> Result<(), LyapunovError> {
     let n = LD.min(KRONECKER_MAX_ORDER);
-    let dim = n * (n + 1) / 2;
+    let dim = kronecker_dim::<LD>();
     // Row (i, j), i ≤ j: Σ_l F_li x_lj + Σ_l x_il F_lj = C_ij.
     let KroneckerLu { k, piv, .. } = lu;
     *k = [[0.0f64; KDIM]; KDIM + 1];
@@ -225,9 +225,15 @@ fn kronecker<const LD: usize>(
     Ok(())
 }
 
+/// The system's order at n = LD ≤ 4: a compile-time constant, so that the loops over it unroll.
+const fn kronecker_dim<const LD: usize>() -> usize {
+    let n = if LD < KRONECKER_MAX_ORDER { LD } else { KRONECKER_MAX_ORDER };
+    n * (n + 1) / 2
+}
+
 /// X from U x = (the eliminated right-hand side in column `KDIM`), unpacked symmetric.
 fn back_substitute<const LD: usize>(lu: &KroneckerLu, x: &mut MatMut<'_, LD>) {
-    let (k, dim) = (&lu.k, lu.dim.min(KDIM));
+    let (k, dim) = (&lu.k, kronecker_dim::<LD>());
     let mut sol = [0.0f64; KDIM];
     for r in (0..dim).rev() {
         let mut v = k[KDIM][r];
@@ -256,8 +262,8 @@ pub(crate) fn resolve<const LD: usize>(
     work: &mut LyapunovWork<'_, LD>,
 ) -> bool {
     let lu = &mut work.lu;
-    let dim = lu.dim.min(KDIM);
-    if dim == 0 || LD > KRONECKER_MAX_ORDER {
+    let dim = kronecker_dim::<LD>();
+    if lu.dim != dim || LD > KRONECKER_MAX_ORDER {
         return false;
     }
     let n = LD.min(KRONECKER_MAX_ORDER);
