@@ -97,28 +97,8 @@ fn baseline_updates(
 }
 
 #[no_panic]
-fn tick_gait(
-    c: &mut ExoController<Multisine<'_>>,
-    t: f64,
-    y: &JointMeasurement,
-    out: &mut EffortCommand,
-) -> UpdateStatus {
-    c.update(t, DT, y, out)
-}
-
-#[no_panic]
-fn tick_steps(
-    c: &mut ExoController<MinJerkSteps<'_>>,
-    t: f64,
-    y: &JointMeasurement,
-    out: &mut EffortCommand,
-) -> UpdateStatus {
-    c.update(t, DT, y, out)
-}
-
-#[no_panic]
-fn tick_spline(
-    c: &mut ExoController<CubicSpline<'_>>,
+fn tick<T: Trajectory>(
+    c: &mut ExoController<T>,
     t: f64,
     y: &JointMeasurement,
     out: &mut EffortCommand,
@@ -163,13 +143,9 @@ fn lifecycle_settings() -> LifecycleSettings {
     }
 }
 
-/// Runs `seconds` of closed loop through `tick` from a 0.05 rad offset and returns the final
+/// Runs `seconds` of closed loop through [`tick`] from a 0.05 rad offset and returns the final
 /// joint-angle error against the reference.
-fn closed_loop<T: Trajectory + Copy>(
-    reference: T,
-    seconds: f64,
-    tick: fn(&mut ExoController<T>, f64, &JointMeasurement, &mut EffortCommand) -> UpdateStatus,
-) -> Vec2 {
+fn closed_loop<T: Trajectory + Copy>(reference: T, seconds: f64) -> Vec2 {
     let m = model();
     let mut controller = ExoController::new(m, reference);
     assert_eq!(controller.configure(&lifecycle_settings()), Ok(()));
@@ -197,11 +173,9 @@ fn the_lifecycle_tick_tracks_gait_steps_and_splines() {
     ok(spline_second_derivatives(&t, &hip, SplineEnd::Natural, &mut m_hip, &mut scratch));
     ok(spline_second_derivatives(&t, &knee, SplineEnd::Natural, &mut m_knee, &mut scratch));
     let spline = ok(CubicSpline::new(&t, [&hip, &knee], [&m_hip, &m_knee], SplineEnd::Natural));
-    for (name, e) in [
-        ("gait", closed_loop(gait, 1.5, tick_gait)),
-        ("steps", closed_loop(steps, 2.0, tick_steps)),
-        ("spline", closed_loop(spline, 1.5, tick_spline)),
-    ] {
+    for (name, e) in
+        [("gait", closed_loop(gait, 1.5)), ("steps", closed_loop(steps, 2.0)), ("spline", closed_loop(spline, 1.5))]
+    {
         assert!(e.norm() < 1e-3, "{name}: final error {e:?} rad");
     }
 }
