@@ -171,6 +171,13 @@ pub(crate) fn solve_quasi_triangular<const LD: usize>(
 const PACKED: [[usize; KRONECKER_MAX_ORDER]; KRONECKER_MAX_ORDER] =
     [[0, 1, 3, 6], [1, 2, 4, 7], [3, 4, 5, 8], [6, 7, 8, 9]];
 
+/// `PACKED[p][q]`; every entry is < KDIM, and `min` shows it to the compiler (no bounds check
+/// left to panic).
+#[inline(always)]
+fn packed(p: usize, q: usize) -> usize {
+    PACKED[p][q].min(KDIM - 1)
+}
+
 /// Fᵀ X + X F = C for n = LD ≤ [`KRONECKER_MAX_ORDER`] by the symmetric Kronecker form (the
 /// order a compile-time constant, so every loop below has constant bounds). The system is
 /// stored by columns (`k[col][row]`, the right-hand side as column `KDIM`), so that each
@@ -186,8 +193,6 @@ fn kronecker<const LD: usize>(
     // Row (i, j), i ≤ j: Σ_l F_li x_lj + Σ_l x_il F_lj = C_ij.
     let KroneckerLu { k, piv, .. } = lu;
     *k = [[0.0f64; KDIM]; KDIM + 1];
-    // Every packed index is < KDIM; `min` shows it to the compiler (no bounds check to panic).
-    let packed = |p: usize, q: usize| PACKED[p][q].min(KDIM - 1);
     for j in 0..n {
         for i in 0..=j {
             let row = packed(i, j);
@@ -245,7 +250,7 @@ fn back_substitute<const LD: usize>(lu: &KroneckerLu, x: &mut MatMut<'_, LD>) {
     let n = LD.min(KRONECKER_MAX_ORDER);
     for j in 0..n {
         for i in 0..=j {
-            let v = sol[PACKED[i][j].min(KDIM - 1)];
+            let v = sol[packed(i, j)];
             x[(i, j)] = v;
             x[(j, i)] = v;
         }
@@ -270,7 +275,7 @@ pub(crate) fn resolve<const LD: usize>(
     let mut b = [0.0f64; KDIM];
     for j in 0..n {
         for i in 0..=j {
-            b[PACKED[i][j].min(KDIM - 1)] = c[(i, j)];
+            b[packed(i, j)] = c[(i, j)];
         }
     }
     // The row interchanges and eliminations in the order `eliminate` applied them.

@@ -143,6 +143,7 @@ pub(crate) struct Counters {
     pub sweeps: u32,
     /// Steps taken, chord steps included.
     pub newton_steps: u32,
+    /// Of those, the chord steps.
     pub chord_steps: u32,
 }
 
