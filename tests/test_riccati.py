@@ -516,6 +516,27 @@ def test_uncontrollable_mode_on_the_axis_is_no_stabilizing_solution():
     assert err.value.reason == "NoStabilizingSolution"
 
 
+def test_extreme_magnitudes_give_the_exactly_scaled_solution():
+    # (αA, B, αβQ, R·β/α) has the solution βP for powers of two α, β: data near 1e-298 or
+    # 1e270, where the unscaled products underflow or overflow, still give SciPy's P, scaled.
+    A, B = EXO.jacobians(np.array([0.2, 1.0, 0.5, -1.0]), np.array([3.0, 1.0]))
+    Q, R = np.diag([100.0, 1.0, 100.0, 1.0]), np.diag([0.01, 0.02])
+    P_ref = sl.solve_continuous_are(A, B, Q, R)
+    for ka, kb in [(-990, 10), (-990, -10), (900, 0), (600, 300), (0, -700)]:
+        alpha, beta = 2.0**ka, 2.0**kb
+        P = exohinf.care(alpha * A, B, alpha * beta * Q, R * (beta / alpha))
+        assert rel(P / beta, P_ref) <= AGREE, (ka, kb)
+
+
+def test_a_solution_float64_cannot_hold_is_a_typed_error():
+    # −2ap + q = 0 (B = 0): p = q/(2|a|).
+    assert exohinf.care([[-(2.0**-100)]], [[0.0]], [[2.0**900]], [[1.0]])[0, 0] == 2.0**999
+    for a, q in [(-(2.0**-100), 2.0**1000), (-(2.0**200), 2.0**-900)]:
+        with pytest.raises(exohinf.RiccatiError, match="outside the range of f64") as err:
+            exohinf.care([[a]], [[0.0]], [[q]], [[1.0]])
+        assert err.value.reason == "SolutionOutOfRange"
+
+
 # --- the report -------------------------------------------------------------------------------
 
 

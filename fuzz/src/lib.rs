@@ -119,6 +119,43 @@ pub fn relative_residual<const N: usize>(
     r.norm() / scale.norm().max(f64::MIN_POSITIVE)
 }
 
+/// The binary exponent of max |m_ij|; `None` for m = 0.
+fn exponent<const N: usize>(m: &SMatrix<f64, N, N>) -> Option<i32> {
+    let big = m.abs().max();
+    (big > 0.0).then(|| big.log2().floor() as i32)
+}
+
+/// x·2^k, exactly while the result is a normal number (four factors: 2^k alone may overflow).
+fn times_pow2(x: f64, k: i32) -> f64 {
+    let quarter = 2f64.powi(k / 4);
+    x * quarter * quarter * quarter * 2f64.powi(k - 3 * (k / 4))
+}
+
+/// The same equation and solution in a frame where their entries are of order one:
+/// (A, S, Q, P) → (2^ka A, 2^(ka−kb) S, 2^(ka+kb) Q, 2^kb P) maps solutions to solutions and
+/// the closed loop A − SP to 2^ka (A − SP), exactly (powers of two), so every verdict below is
+/// the verdict on the caller's data. Without it, data near 1e-300 make the checks' own sums of
+/// squares and products underflow (regressions/riccati-tiny-data-residual-underflow: a
+/// recomputed residual of 0/0 and a closed loop evaluated to no correct digit).
+fn unit_frame<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    s: &SMatrix<f64, N, N>,
+    q: &SMatrix<f64, N, N>,
+    p: &SMatrix<f64, N, N>,
+) -> [SMatrix<f64, N, N>; 4] {
+    // The Hamiltonian [[A, −S], [−Q, −Aᵀ]] to unit size: S balanced against Q, then the larger
+    // of ‖A‖ and √(‖S‖‖Q‖) to one (with S or Q zero, the other one to one).
+    let (ea, es, eq) = (exponent(a), exponent(s), exponent(q));
+    let (ka, kb) = match (ea, es, eq) {
+        (ea, Some(es), Some(eq)) => (-ea.unwrap_or(i32::MIN).max((es + eq) / 2), (es - eq) / 2),
+        (ea, Some(es), None) => (-ea.unwrap_or(0), es - ea.unwrap_or(0)),
+        (ea, None, Some(eq)) => (-ea.unwrap_or(0), ea.unwrap_or(0) - eq),
+        (ea, None, None) => (-ea.unwrap_or(0), 0),
+    };
+    let scaled = |m: &SMatrix<f64, N, N>, k: i32| m.map(|v| times_pow2(v, k));
+    [scaled(a, ka), scaled(s, ka - kb), scaled(q, ka + kb), scaled(p, kb)]
+}
+
 /// The checks on one `Ok(P)`.
 fn check_solution<const N: usize>(
     a: &SMatrix<f64, N, N>,
@@ -129,6 +166,7 @@ fn check_solution<const N: usize>(
     settings: &RiccatiSettings,
 ) {
     assert!(finite(p), "Ok with a non-finite P: {p:?}");
+    let [a, s, q, p] = &unit_frame(a, s, q, p);
     let pmax = p.abs().max();
     assert!((p - p.transpose()).abs().max() <= 1e-12 * pmax, "P not symmetric: {p:?}");
     assert!(report.residual <= settings.max_residual, "reported residual {} > max", report.residual);

@@ -21,7 +21,9 @@ class RiccatiError(ExohinfError, np.linalg.LinAlgError):
     """The H∞ Riccati equation has no valid solution at these data.
 
     ``reason`` names the solver status: ``"NonFiniteInput"``, ``"NoStabilizingSolution"``,
-    ``"NotPositiveDefinite"``, ``"IllConditioned"`` or ``"NoConvergence"``.
+    ``"NotPositiveDefinite"``, ``"IllConditioned"``, ``"NoConvergence"`` or
+    ``"SolutionOutOfRange"`` (the solution exists but overflows float64, or lies below its normal
+    range).
     """
 
     def __init__(self, message: str, reason: str) -> None:

@@ -467,7 +467,8 @@ def care(A: npt.ArrayLike, B: npt.ArrayLike, Q: npt.ArrayLike, R: npt.ArrayLike)
     indefinite), shape (n, n), 1 ≤ n ≤ 16, B (n, m) with m ≤ 32.
 
     Raises InputError (shapes, non-finite, Q or R not symmetric, R singular) or
-    RiccatiError(reason in {"NoStabilizingSolution", "IllConditioned", "NoConvergence"}).
+    RiccatiError(reason in {"NoStabilizingSolution", "IllConditioned", "NoConvergence",
+    "SolutionOutOfRange"}). Data of any magnitude are solved in an exactly scaled frame.
     """
 
 def hinf_care(
@@ -483,8 +484,8 @@ def hinf_care(
     """Stabilizing, positive definite P of AᵀP + PA + Q − P[(2/r)BBᵀ − ρ⁻²LLᵀ]P = 0 (L = I if None),
     shape (n, n). With warm_start (the previous sample's P): Newton's method, falling back to the
     ordered Schur method. Raises ParameterError (r, rho), InputError, or RiccatiError with reason
-    "NoStabilizingSolution", "NotPositiveDefinite", "IllConditioned" or "NoConvergence" (the
-    message gives rho_min when rho is below it).
+    "NoStabilizingSolution", "NotPositiveDefinite", "IllConditioned", "NoConvergence" (the
+    message gives rho_min when rho is below it) or "SolutionOutOfRange".
     """
 
 def hinf_care_report(

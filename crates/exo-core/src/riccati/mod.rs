@@ -150,6 +150,10 @@ pub enum RiccatiError {
     IllConditioned { rcond: f64, residual: f64 },
     /// An iteration cap was hit.
     NoConvergence { stage: Stage },
+    /// The stabilizing solution exists (found in a scaled frame, with every test passed) but is
+    /// not representable: its largest entry, ≈ 2^`exponent`, overflows f64 or lies below its
+    /// normal range.
+    SolutionOutOfRange { exponent: i32 },
 }
 
 impl RiccatiError {
@@ -162,6 +166,7 @@ impl RiccatiError {
             Self::NotPositiveDefinite { .. } => "NotPositiveDefinite",
             Self::IllConditioned { .. } => "IllConditioned",
             Self::NoConvergence { .. } => "NoConvergence",
+            Self::SolutionOutOfRange { .. } => "SolutionOutOfRange",
         }
     }
 }
@@ -200,6 +205,10 @@ impl fmt::Display for RiccatiError {
                 }
             }
             Self::NoConvergence { stage } => write!(f, "iteration cap hit in {stage:?}"),
+            Self::SolutionOutOfRange { exponent } => write!(
+                f,
+                "the stabilizing solution is outside the range of f64 (its largest entry is about 2^{exponent})"
+            ),
         }
     }
 }

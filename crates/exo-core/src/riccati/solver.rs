@@ -61,6 +61,101 @@ pub(crate) fn solve<const NS: usize, const MS: usize>(
     if !(dense::all_finite(n, n, inputs.a) && dense::all_finite(n, n, inputs.s) && dense::all_finite(n, n, inputs.q)) {
         return Err(RiccatiError::NonFiniteInput);
     }
+    let (ka, kb) = equation_scaling(inputs);
+    if (ka, kb) == (0, 0) {
+        return solve_in_range(inputs, p, work, settings);
+    }
+    // (A, S, Q) → (2^ka A, 2^(ka−kb) S, 2^(ka+kb) Q) multiplies the residual by 2^(ka+kb) and
+    // the solution by 2^kb, exactly: P̃ = 2^kb P solves the scaled equation, whose closed loop is
+    // 2^ka (A − SP).
+    let scaled = |m: MatRef<'_, NS>, k: i32| -> [[f64; NS]; NS] {
+        core::array::from_fn(|j| core::array::from_fn(|i| times_pow2(m[(i, j)], k)))
+    };
+    let (a, s, q) = (scaled(inputs.a, ka), scaled(inputs.s, ka - kb), scaled(inputs.q, ka + kb));
+    let warm = inputs.warm.map(|w| scaled(w, kb));
+    let inner =
+        Inputs { n, a: MatRef::new(&a), s: MatRef::new(&s), q: MatRef::new(&q), warm: warm.as_ref().map(MatRef::new) };
+    let result = solve_in_range(&inner, p, work, settings);
+    let mut largest = 0.0f64;
+    for j in 0..n {
+        for i in 0..n {
+            largest = largest.max(p[(i, j)].abs());
+            p[(i, j)] = times_pow2(p[(i, j)], -kb);
+        }
+    }
+    match result {
+        // The caller's P = 2^−kb P̃ overflows, or its largest entry falls below the normal range
+        // (where it would keep fewer than 53 bits).
+        Ok(_) if largest > 0.0 && !(f64::MIN_POSITIVE..=f64::MAX).contains(&times_pow2(largest, -kb)) => {
+            Err(RiccatiError::SolutionOutOfRange { exponent: libm::frexp(largest).1 - kb })
+        }
+        Ok(report) => Ok(RiccatiReport {
+            min_eig_p: times_pow2(report.min_eig_p, -kb),
+            max_eig_p: times_pow2(report.max_eig_p, -kb),
+            max_real_closed_loop: times_pow2(report.max_real_closed_loop, -ka),
+            ..report
+        }),
+        Err(RiccatiError::NotPositiveDefinite { min_eig, max_eig }) => Err(RiccatiError::NotPositiveDefinite {
+            min_eig: times_pow2(min_eig, -kb),
+            max_eig: times_pow2(max_eig, -kb),
+        }),
+        Err(RiccatiError::NoStabilizingSolution { cause, stable, order, min_abs_real, tolerance }) => {
+            Err(RiccatiError::NoStabilizingSolution {
+                cause,
+                stable,
+                order,
+                min_abs_real: times_pow2(min_abs_real, -ka),
+                tolerance: times_pow2(tolerance, -ka),
+            })
+        }
+        Err(e) => Err(e),
+    }
+}
+
+/// Entries are left alone while their binary exponents lie within ±this: products and sums of
+/// squares of a few of them stay far from underflow and overflow.
+const SAFE_EXPONENT: i32 = 256;
+
+/// The exponents (ka, kb) of the exact scaling that [`solve`] applies: (0, 0) while the largest
+/// entries of A, S and Q are within 2^±[`SAFE_EXPONENT`] (or zero). Otherwise the Hamiltonian
+/// [[A, −S], [−Q, −Aᵀ]] is brought to unit size: kb balances S against Q (‖S‖/2^kb ≈ 2^kb‖Q‖),
+/// ka brings the larger of ‖A‖ and √(‖S‖‖Q‖) to ≈ 1; with S or Q zero, kb brings the other one
+/// to ≈ 1 instead. (`max |m_ij|` stands for ‖m‖.)
+fn equation_scaling<const NS: usize>(inputs: &Inputs<'_, NS>) -> (i32, i32) {
+    let exponent = |m: MatRef<'_, NS>| -> Option<i32> {
+        let mut big = 0.0f64;
+        for j in 0..NS {
+            for i in 0..NS {
+                big = big.max(m[(i, j)].abs());
+            }
+        }
+        (big > 0.0).then(|| libm::frexp(big).1)
+    };
+    let (ea, es, eq) = (exponent(inputs.a), exponent(inputs.s), exponent(inputs.q));
+    if [ea, es, eq].iter().flatten().all(|e| e.abs() <= SAFE_EXPONENT) {
+        return (0, 0);
+    }
+    // From exponents of finite numbers (−1073 … 1024): |ka| ≤ 1073, |kb| ≤ 2097, so every
+    // combined exponent is within the range of `times_pow2`.
+    match (ea, es, eq) {
+        (ea, Some(es), Some(eq)) => {
+            let coupling = (es + eq) / 2;
+            (-ea.map_or(coupling, |ea| ea.max(coupling)), (es - eq) / 2)
+        }
+        (ea, Some(es), None) => (-ea.unwrap_or(0), es - ea.unwrap_or(0)),
+        (ea, None, Some(eq)) => (-ea.unwrap_or(0), ea.unwrap_or(0) - eq),
+        (ea, None, None) => (-ea.unwrap_or(0), 0),
+    }
+}
+
+/// [`solve`] for data inside the safe range.
+fn solve_in_range<const NS: usize, const MS: usize>(
+    inputs: &Inputs<'_, NS>,
+    p: &mut MatMut<'_, NS>,
+    work: &mut Workspace<NS, MS>,
+    settings: &RiccatiSettings,
+) -> Result<RiccatiReport, RiccatiError> {
+    let n = NS;
     let eq = Equation::new(inputs.a, inputs.s, inputs.q);
     let mut counters = Counters::default();
     if let Some(p0) = inputs.warm {
@@ -282,9 +377,12 @@ fn pow2(j: i32) -> f64 {
     f64::from_bits(((1023 + j) as u64) << 52)
 }
 
-/// x·2^k in two exact halves (k up to ±1074 would overflow a single power of two).
+/// x·2^k for |k| ≤ 4088, in four powers of two of one sign (a single one overflows beyond
+/// ±1023): exact while the result is a normal number, the intermediate values moving
+/// monotonically towards it.
 fn times_pow2(x: f64, k: i32) -> f64 {
-    x * pow2(k / 2) * pow2(k - k / 2)
+    let quarter = k / 4;
+    x * pow2(quarter) * pow2(quarter) * pow2(quarter) * pow2(k - 3 * quarter)
 }
 
 /// `out` = P·2^−k with k the binary exponent of max |P_ij| (P copied when it is zero or not

@@ -401,6 +401,51 @@ fn exoskeleton_hinf_cold_and_warm() {
     assert!((balanced.p - cold2.p).norm() <= 1e-12 * cold2.p.norm());
 }
 
+#[test]
+fn extreme_magnitudes_are_solved_in_an_exactly_scaled_frame() {
+    // (A, S, Q) → (2^ka A, 2^(ka−kb) S, 2^(ka+kb) Q) has the solution 2^kb P and the closed
+    // loop 2^ka (A − SP). Data far outside 2^±256 are solved in a unit frame: the answer is the
+    // scaled one to rounding, where the unscaled products would underflow or overflow.
+    let (a, b) = exo_linearization(&Vec4::new(0.3, 0.1, -0.5, 0.2));
+    let q = Mat4::from_diagonal(&Vec4::new(100.0, 1.0, 100.0, 1.0));
+    let s = ok(hinf_weight(&b, 0.01, 5.0, &Mat4::identity()));
+    let settings = RiccatiSettings::default();
+    let base = ok(solve(&a, &s, &q, &settings));
+    let pow2 = |k: i32| 2f64.powi(k);
+    for (ka, kb) in [(-990, 10), (-990, -10), (-700, 0), (900, 0), (600, 300), (0, 700), (0, -700)] {
+        let (a_k, s_k, q_k) = (a * pow2(ka), s * pow2(ka - kb), q * pow2(ka + kb));
+        let scaled = ok(solve(&a_k, &s_k, &q_k, &settings));
+        let p = scaled.p / pow2(kb);
+        assert!((p - base.p).norm() <= 1e-12 * base.p.norm(), "ka = {ka}, kb = {kb}: {p} vs {}", base.p);
+        let (r, r0) = (scaled.report, base.report);
+        assert!(r.residual <= 1e-14, "ka = {ka}, kb = {kb}: {r:?}");
+        let close = |x: f64, x0: f64| (x - x0).abs() <= 1e-10 * x0.abs();
+        assert!(close(r.max_real_closed_loop / pow2(ka), r0.max_real_closed_loop), "{r:?} vs {r0:?}");
+        assert!(close(r.min_eig_p / pow2(kb), r0.min_eig_p) && close(r.max_eig_p / pow2(kb), r0.max_eig_p));
+        // The warm path from the scaled previous answer.
+        let warm = ok(solve_warm(&a_k, &s_k, &q_k, &scaled.p, &settings));
+        assert_eq!(warm.report.path, SolvePath::Warm);
+        assert!((warm.p / pow2(kb) - base.p).norm() <= 1e-12 * base.p.norm());
+    }
+    // Below ρ_min the typed failure is the same, its magnitudes scaled.
+    let s_low = ok(hinf_weight(&b, 0.01, 0.05, &Mat4::identity()));
+    let e0 = solve(&a, &s_low, &q, &settings).err();
+    let e = solve(&(a * pow2(-990)), &(s_low * pow2(-1000)), &(q * pow2(-980)), &settings).err();
+    assert_eq!(core::mem::discriminant(&e0), core::mem::discriminant(&e), "{e0:?} vs {e:?}");
+    assert!(e.is_some());
+    // A solution that f64 cannot hold is a typed error, not ±∞ or a P rounded to nothing:
+    // −2ap + q = 0 (S = 0) has p = q/(2|a|).
+    let lyapunov = |a: f64, q: f64| {
+        let one = |v: f64| SMatrix::<f64, 1, 1>::new(v);
+        solve(&one(a), &one(0.0), &one(q), &RiccatiSettings::care())
+    };
+    assert_eq!(ok(lyapunov(-pow2(-100), pow2(900))).p[0], pow2(999));
+    assert_eq!(lyapunov(-pow2(-100), pow2(1000)).err(), Some(RiccatiError::SolutionOutOfRange { exponent: 1100 }));
+    assert_eq!(ok(lyapunov(-pow2(100), pow2(-900))).p[0], pow2(-1001));
+    let below = lyapunov(-pow2(200), pow2(-900));
+    assert_eq!(below.err(), Some(RiccatiError::SolutionOutOfRange { exponent: -1100 }));
+}
+
 /// Newton's method from `p0` through the crate-internal iteration: (P, counters).
 fn newton_from(a: &Mat4, s: &Mat4, q: &Mat4, p0: &Mat4) -> (Mat4, Counters) {
     let (a, s, q) = (MatRef::new(&a.data.0), MatRef::new(&s.data.0), MatRef::new(&q.data.0));
