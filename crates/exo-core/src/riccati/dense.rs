@@ -190,6 +190,22 @@ pub(crate) fn frobenius<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_,
     crate::float::sqrt(s)
 }
 
+/// max |a_ij| over the leading `rows × cols` block (NaN entries are skipped: a compare the
+/// compiler vectorizes, where `f64::max`'s NaN rule would not).
+#[inline]
+pub(crate) fn max_abs<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_, LD>) -> f64 {
+    let mut m = 0.0f64;
+    for j in 0..cols {
+        for i in 0..rows {
+            let v = a[(i, j)].abs();
+            if v > m {
+                m = v;
+            }
+        }
+    }
+    m
+}
+
 /// Whether every entry of the leading `rows × cols` block is finite.
 #[inline]
 pub(crate) fn all_finite<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_, LD>) -> bool {

@@ -10,36 +10,18 @@
 use super::dense::{self, MatMut, MatRef};
 use super::lyapunov::{self, LyapunovWork};
 
-/// The data of one Riccati equation AᵀP + PA + Q − PSP = 0, with the norms of a cheap upper
-/// bound of the residual's scale.
+/// The data of one Riccati equation AᵀP + PA + Q − PSP = 0, with ‖Q‖_F.
 #[derive(Clone, Copy)]
 pub(crate) struct Equation<'a, const LD: usize> {
     pub a: MatRef<'a, LD>,
     pub s: MatRef<'a, LD>,
     pub q: MatRef<'a, LD>,
-    pub norm_a: f64,
-    pub norm_s: f64,
     pub norm_q: f64,
 }
 
 impl<'a, const LD: usize> Equation<'a, LD> {
     pub(crate) fn new(a: MatRef<'a, LD>, s: MatRef<'a, LD>, q: MatRef<'a, LD>) -> Self {
-        let n = LD;
-        Self {
-            a,
-            s,
-            q,
-            norm_a: dense::frobenius(n, n, a),
-            norm_s: dense::frobenius(n, n, s),
-            norm_q: dense::frobenius(n, n, q),
-        }
-    }
-
-    /// ‖Q‖_F + 2‖A‖_F‖P‖_F + ‖S‖_F‖P‖_F² ≥ the scale of [`scale`]: dividing by it gives a
-    /// lower bound of the relative residual, used to skip the exact scale while far from
-    /// convergence.
-    fn bound(&self, norm_p: f64) -> f64 {
-        self.norm_q + 2.0 * self.norm_a * norm_p + self.norm_s * norm_p * norm_p
+        Self { a, s, q, norm_q: dense::frobenius(LD, LD, q) }
     }
 }
 
@@ -189,7 +171,7 @@ const CHORD_AFTER_STEP: f64 = 1e-4;
 const CHORD_MIN_CONTRACTION: f64 = 1e-2;
 
 /// Newton's method from the P in `p` until converged, at most `max_steps` steps. Converged
-/// means: the relative residual is ≤ `tol`, and the step sizes d_k = ‖Δ_k‖_F/‖P‖_F show
+/// means: the relative residual is ≤ `tol`, ‖R‖_F ≤ [`TERM_TOL`]·[`term_scale`], and the step sizes d_k = ‖Δ_k‖_F/‖P‖_F show
 /// convergence — after a Newton step either d_k ≤ 1e-14, or (k ≥ 2) d_k < d_{k−1} with the
 /// predicted next correction of quadratic convergence d_k³/d_{k−1}² ≤ `step_tol`; after a chord
 /// step (k ≥ 2) d_k < d_{k−1} with the prediction of linear convergence at the observed rate,
@@ -197,9 +179,9 @@ const CHORD_MIN_CONTRACTION: f64 = 1e-2;
 /// reused, see [`step`]) when the previous one was at most [`CHORD_AFTER_STEP`] and, if itself a
 /// chord step, contracted by [`CHORD_MIN_CONTRACTION`]: from the controller's extrapolated start
 /// the second step is a chord step that lands at the rounding level like a Newton step would.
-/// The residual is evaluated in double until the convergence test passes, then confirmed in
-/// double-double ([`residual_accurate`]); if the confirmation fails, the iteration goes on with
-/// the accurate residual.
+/// The residual is evaluated once per iterate: in double, or — from the first iterate whose
+/// step sizes pass and whose plain residual could not decide the `TERM_TOL` test — in
+/// double-double ([`residual_accurate`]), for the rest of the iteration.
 ///
 /// Both tests are needed: on an ill-conditioned equation (‖P‖ ≈ 2.6e6, S indefinite) the
 /// iterates crept towards the solution with steps of ~1e-6 and were still 3e-6 away when their
@@ -222,17 +204,9 @@ pub(crate) fn iterate<const LD: usize>(
     let mut last_was_chord = false;
     let mut accurate = false;
     loop {
-        let r = if accurate {
-            residual_accurate(eq, p.rb(), &mut w.res, &mut w.delta)
-        } else {
-            residual_norm(eq, p.rb(), &mut w.res)
-        };
-        if !r.is_finite() {
-            return Err(());
-        }
-        let norm_p = dense::frobenius(n, n, p.rb());
-        // The cheap bound's relative residual is ≤ the exact one: only when it passes is the
-        // exact scale worth computing.
+        // The step sizes alone decide whether P may have converged; only then are the scales
+        // (functions of P alone) worth computing, and they tell which precision the residual
+        // needs before it is evaluated — once per iterate.
         let converged = if last_was_chord {
             steps >= 2 && last_step < prev_step && last_step * last_step <= step_tol * prev_step
         } else {
@@ -241,23 +215,30 @@ pub(crate) fn iterate<const LD: usize>(
                     && last_step < prev_step
                     && last_step * last_step * last_step <= step_tol * prev_step * prev_step)
         };
-        if converged && r <= tol * eq.bound(norm_p) {
+        let scales = converged.then(|| {
             let componentwise = scale(eq, p.rb(), &mut w.delta, &mut w.lyap.t).max(f64::MIN_POSITIVE);
+            (componentwise, term_scale(eq, p.rb(), &mut w.delta, &mut w.lyap.t))
+        });
+        // The componentwise scale can exceed the terms that actually cancel by many orders
+        // (|P||S||P| ≫ |PSP| for a large P and an indefinite S): the residual must also be
+        // small against those terms. The plain residual can tell only if its rounding level
+        // (ε × the componentwise scale) is well below them; otherwise, from here on, the
+        // residual is evaluated in double-double.
+        if let Some((componentwise, terms)) = scales {
+            accurate |= componentwise > PLAIN_RATIO * terms;
+        }
+        let r = if accurate {
+            residual_accurate(eq, p.rb(), &mut w.res, &mut w.delta)
+        } else {
+            residual_norm(eq, p.rb(), &mut w.res)
+        };
+        if !r.is_finite() {
+            return Err(());
+        }
+        if let Some((componentwise, terms)) = scales {
             let rel = r / componentwise;
-            if rel <= tol {
-                // The componentwise scale can exceed the terms that actually cancel by many
-                // orders (|P||S||P| ≫ |PSP| for a large P and an indefinite S): the residual must
-                // also be small against those terms. The plain residual can tell only if its
-                // rounding level (ε × the componentwise scale) is well below them; otherwise
-                // the residual is re-evaluated in double-double.
-                let terms = term_scale(eq, p.rb(), &mut w.delta, &mut w.lyap.t);
-                if r <= TERM_TOL * terms && (accurate || componentwise <= PLAIN_RATIO * terms) {
-                    return Ok(rel);
-                }
-                if !accurate {
-                    accurate = true;
-                    continue;
-                }
+            if rel <= tol && r <= TERM_TOL * terms {
+                return Ok(rel);
             }
         }
         if steps >= max_steps {

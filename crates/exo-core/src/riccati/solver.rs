@@ -61,10 +61,11 @@ pub(crate) fn solve<const NS: usize, const MS: usize>(
     if !(dense::all_finite(n, n, inputs.a) && dense::all_finite(n, n, inputs.s) && dense::all_finite(n, n, inputs.q)) {
         return Err(RiccatiError::NonFiniteInput);
     }
-    let (ka, kb) = equation_scaling(inputs);
-    if (ka, kb) == (0, 0) {
+    let largest = [dense::max_abs(n, n, inputs.a), dense::max_abs(n, n, inputs.s), dense::max_abs(n, n, inputs.q)];
+    if largest.iter().all(|&v| v == 0.0 || (SAFE_MIN..=SAFE_MAX).contains(&v)) {
         return solve_in_range(inputs, p, work, settings);
     }
+    let (ka, kb) = equation_scaling(largest);
     // (A, S, Q) → (2^ka A, 2^(ka−kb) S, 2^(ka+kb) Q) multiplies the residual by 2^(ka+kb) and
     // the solution by 2^kb, exactly: P̃ = 2^kb P solves the scaled equation, whose closed loop is
     // 2^ka (A − SP).
@@ -76,10 +77,9 @@ pub(crate) fn solve<const NS: usize, const MS: usize>(
     let inner =
         Inputs { n, a: MatRef::new(&a), s: MatRef::new(&s), q: MatRef::new(&q), warm: warm.as_ref().map(MatRef::new) };
     let result = solve_in_range(&inner, p, work, settings);
-    let mut largest = 0.0f64;
+    let largest = dense::max_abs(n, n, p.rb());
     for j in 0..n {
         for i in 0..n {
-            largest = largest.max(p[(i, j)].abs());
             p[(i, j)] = times_pow2(p[(i, j)], -kb);
         }
     }
@@ -112,29 +112,19 @@ pub(crate) fn solve<const NS: usize, const MS: usize>(
     }
 }
 
-/// Entries are left alone while their binary exponents lie within ±this: products and sums of
-/// squares of a few of them stay far from underflow and overflow.
-const SAFE_EXPONENT: i32 = 256;
+/// Data are left alone while the largest entry of each of A, S and Q is zero or within
+/// [2^−256, 2^256]: products and sums of squares of a few of them stay far from underflow
+/// and overflow.
+const SAFE_MIN: f64 = pow2(-256);
+const SAFE_MAX: f64 = pow2(256);
 
-/// The exponents (ka, kb) of the exact scaling that [`solve`] applies: (0, 0) while the largest
-/// entries of A, S and Q are within 2^±[`SAFE_EXPONENT`] (or zero). Otherwise the Hamiltonian
-/// [[A, −S], [−Q, −Aᵀ]] is brought to unit size: kb balances S against Q (‖S‖/2^kb ≈ 2^kb‖Q‖),
-/// ka brings the larger of ‖A‖ and √(‖S‖‖Q‖) to ≈ 1; with S or Q zero, kb brings the other one
-/// to ≈ 1 instead. (`max |m_ij|` stands for ‖m‖.)
-fn equation_scaling<const NS: usize>(inputs: &Inputs<'_, NS>) -> (i32, i32) {
-    let exponent = |m: MatRef<'_, NS>| -> Option<i32> {
-        let mut big = 0.0f64;
-        for j in 0..NS {
-            for i in 0..NS {
-                big = big.max(m[(i, j)].abs());
-            }
-        }
-        (big > 0.0).then(|| libm::frexp(big).1)
-    };
-    let (ea, es, eq) = (exponent(inputs.a), exponent(inputs.s), exponent(inputs.q));
-    if [ea, es, eq].iter().flatten().all(|e| e.abs() <= SAFE_EXPONENT) {
-        return (0, 0);
-    }
+/// The exponents (ka, kb) of the exact scaling that [`solve`] applies to data outside the
+/// safe range, from the largest entries of A, S and Q (standing for their norms): the
+/// Hamiltonian [[A, −S], [−Q, −Aᵀ]] is brought to unit size — kb balances S against Q
+/// (‖S‖/2^kb ≈ 2^kb‖Q‖), ka brings the larger of ‖A‖ and √(‖S‖‖Q‖) to ≈ 1; with S or Q zero,
+/// kb brings the other one to ≈ 1 instead.
+fn equation_scaling(largest: [f64; 3]) -> (i32, i32) {
+    let [ea, es, eq] = largest.map(|v| (v > 0.0).then(|| libm::frexp(v).1));
     // From exponents of finite numbers (−1073 … 1024): |ka| ≤ 1073, |kb| ≤ 2097, so every
     // combined exponent is within the range of `times_pow2`.
     match (ea, es, eq) {
@@ -373,7 +363,7 @@ fn accept<const NS: usize>(
 }
 
 /// 2^j, exactly, for −1022 ≤ j ≤ 1023.
-fn pow2(j: i32) -> f64 {
+const fn pow2(j: i32) -> f64 {
     f64::from_bits(((1023 + j) as u64) << 52)
 }
 
@@ -388,12 +378,7 @@ fn times_pow2(x: f64, k: i32) -> f64 {
 /// `out` = P·2^−k with k the binary exponent of max |P_ij| (P copied when it is zero or not
 /// finite: k = 0); returns k.
 fn scale_to_unit<const NS: usize>(n: usize, p: MatRef<'_, NS>, out: &mut MatMut<'_, NS>) -> i32 {
-    let mut big = 0.0f64;
-    for j in 0..n {
-        for i in 0..n {
-            big = big.max(p[(i, j)].abs());
-        }
-    }
+    let big = dense::max_abs(n, n, p);
     let k = if big > 0.0 && big.is_finite() { libm::frexp(big).1 } else { 0 };
     for j in 0..n {
         for i in 0..n {
