@@ -185,6 +185,7 @@ def cases() -> list[Case]:
         # The Riccati solver.
         c("care", "A not square", lambda: ex.care(np.ones((4, 3)), B, np.eye(4), np.eye(2)), ex.InputError, "A"),
         c("care", "R singular", lambda: ex.care(A, B, np.eye(4), np.zeros((2, 2))), ex.ExohinfError, "R"),
+        c("care", "solution beyond float64 (Q = 2^1000, A = −2^−100, B = 0)", lambda: ex.care([[-(2.0**-100)]], [[0.0]], [[2.0**1000]], [[1.0]]), ex.RiccatiError, "outside the range"),
         c("hinf_care", "r = 0", lambda: ex.hinf_care(A, B, Q, 0.0, 10.0), ex.ParameterError, "r"),
         c("hinf_care", "ρ < 0", lambda: ex.hinf_care(A, B, Q, 0.01, -1.0), ex.ParameterError, "rho"),
         c("hinf_care", "Q not symmetric", lambda: ex.hinf_care(A, B, not_symmetric, 0.01, 10.0), ex.InputError, "symmetric"),

@@ -163,7 +163,9 @@ fn finite<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> bool {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LinearHinfFilter {
     settings: FilterSettings,
-    r_inv: Mat2,
+    /// HᵀR⁻¹ and the information of one measurement HᵀR⁻¹H, fixed with the settings.
+    ht_rinv: Mat4x2,
+    information: Mat4,
     x: Vec4,
     p: Mat4,
     p0: Mat4,
@@ -185,7 +187,8 @@ impl LinearHinfFilter {
             value: settings.r.determinant(),
             allowed: "invertible",
         })?;
-        Ok(Self { settings, r_inv, x: x0, p: p0, p0, fallbacks: 0 })
+        let ht_rinv = settings.h.transpose() * r_inv;
+        Ok(Self { settings, ht_rinv, information: ht_rinv * settings.h, x: x0, p: p0, p0, fallbacks: 0 })
     }
 
     pub fn settings(&self) -> &FilterSettings {
@@ -221,8 +224,7 @@ impl LinearHinfFilter {
         };
         let l = chol.l();
         let s = &self.settings;
-        let n = Mat4::identity() - l.transpose() * (s.w * theta) * l
-            + l.transpose() * s.h.transpose() * self.r_inv * s.h * l;
+        let n = Mat4::identity() + l.transpose() * (self.information - s.w * theta) * l;
         Cholesky::new((n + n.transpose()) * 0.5).is_some()
     }
 
@@ -232,17 +234,16 @@ impl LinearHinfFilter {
         if !finite(y) {
             return Err(FilterError::NonFiniteMeasurement);
         }
-        let s = self.settings;
+        let s = &self.settings;
         let (theta, kind) = if s.theta == 0.0 || self.bound_exists(s.theta) {
             (s.theta, UpdateKind::Nominal)
         } else {
             (0.0, UpdateKind::Fallback)
         };
-        let ht_rinv = s.h.transpose() * self.r_inv;
-        let d_inv = Mat4::identity() - s.w * self.p * theta + ht_rinv * s.h * self.p;
+        let d_inv = Mat4::identity() + (self.information - s.w * theta) * self.p;
         let d = d_inv.try_inverse().ok_or(FilterError::Numerical)?;
         let p_post = self.p * d;
-        let gain = p_post * ht_rinv;
+        let gain = p_post * self.ht_rinv;
         let x = self.x + gain * (y - s.h * self.x);
         let p = (p_post + p_post.transpose()) * 0.5;
         if !(finite(&x) && finite(&p)) {
