@@ -245,8 +245,9 @@ fn run<const N: usize>(bytes: &mut Bytes<'_>) {
     let b: SMatrix<f64, N, 2> = bytes.matrix();
     let (r, rho) = (bytes.value(), bytes.value());
     let l = SMatrix::<f64, N, N>::identity() * bytes.value();
-    let hinf = (shape >> 1) % 3 == 0;
-    let s: SMatrix<f64, N, N> = match (shape >> 1) % 3 {
+    let weight_kind = (shape >> 1) % 3;
+    let hinf = weight_kind == 0;
+    let s: SMatrix<f64, N, N> = match weight_kind {
         0 => match hinf_weight(&b, r, rho, &l) {
             Ok(s) => s,
             Err(e) => {
@@ -333,7 +334,7 @@ fn run<const N: usize>(bytes: &mut Bytes<'_>) {
                     );
                 }
                 Err(RiccatiError::InvalidArgument { what }) => {
-                    assert!(!(r > 0.0), "InvalidArgument {what} for r = {r}")
+                    assert!(r <= 0.0 || r.is_nan(), "InvalidArgument {what} for r = {r}")
                 }
                 Err(_) => {}
             }
