@@ -69,20 +69,13 @@ pub(crate) fn solve<const NS: usize, const MS: usize>(
     // (A, S, Q) → (2^ka A, 2^(ka−kb) S, 2^(ka+kb) Q) multiplies the residual by 2^(ka+kb) and
     // the solution by 2^kb, exactly: P̃ = 2^kb P solves the scaled equation, whose closed loop is
     // 2^ka (A − SP).
-    let scaled = |m: MatRef<'_, NS>, k: i32| -> [[f64; NS]; NS] {
-        core::array::from_fn(|j| core::array::from_fn(|i| times_pow2(m[(i, j)], k)))
-    };
-    let (a, s, q) = (scaled(inputs.a, ka), scaled(inputs.s, ka - kb), scaled(inputs.q, ka + kb));
-    let warm = inputs.warm.map(|w| scaled(w, kb));
+    let (a, s, q) = (pow2_scaled(inputs.a, ka), pow2_scaled(inputs.s, ka - kb), pow2_scaled(inputs.q, ka + kb));
+    let warm = inputs.warm.map(|w| pow2_scaled(w, kb));
     let inner =
         Inputs { n, a: MatRef::new(&a), s: MatRef::new(&s), q: MatRef::new(&q), warm: warm.as_ref().map(MatRef::new) };
     let result = solve_in_range(&inner, p, work, settings);
     let largest = dense::max_abs(n, n, p.rb());
-    for j in 0..n {
-        for i in 0..n {
-            p[(i, j)] = times_pow2(p[(i, j)], -kb);
-        }
-    }
+    dense::copy(n, n, MatRef::new(&pow2_scaled(p.rb(), -kb)), p);
     match result {
         // The caller's P = 2^−kb P̃ overflows, or its largest entry falls below the normal range
         // (where it would keep fewer than 53 bits).
@@ -375,16 +368,17 @@ fn times_pow2(x: f64, k: i32) -> f64 {
     x * pow2(quarter) * pow2(quarter) * pow2(quarter) * pow2(k - 3 * quarter)
 }
 
+/// m·2^k entrywise (exact while the results are normal numbers).
+fn pow2_scaled<const NS: usize>(m: MatRef<'_, NS>, k: i32) -> [[f64; NS]; NS] {
+    core::array::from_fn(|j| core::array::from_fn(|i| times_pow2(m[(i, j)], k)))
+}
+
 /// `out` = P·2^−k with k the binary exponent of max |P_ij| (P copied when it is zero or not
 /// finite: k = 0); returns k.
 fn scale_to_unit<const NS: usize>(n: usize, p: MatRef<'_, NS>, out: &mut MatMut<'_, NS>) -> i32 {
     let big = dense::max_abs(n, n, p);
     let k = if big > 0.0 && big.is_finite() { libm::frexp(big).1 } else { 0 };
-    for j in 0..n {
-        for i in 0..n {
-            out[(i, j)] = times_pow2(p[(i, j)], -k);
-        }
-    }
+    dense::copy(n, n, MatRef::new(&pow2_scaled(p, -k)), out);
     k
 }
 
