@@ -307,21 +307,11 @@ def test_agreement_with_scipy_and_slycot_on_well_conditioned_classes(results):
         assert st["max_rel_slycot"] <= AGREE, (cls, st["max_rel_slycot"])
 
 
-@pytest.mark.parametrize(
-    "cls",
-    [
-        pytest.param(
-            "hinf_near_rho_min",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="2 of 350 problems at 1.001 ρ_min: ours 1.2e-9 and 3.0e-9 from the 32-digit solution "
-                "where SciPy's extended-pencil QZ (which never forms S) reaches 1.1e-10 and 4.7e-12",
-            ),
-        ),
-        "badly_conditioned_lqr",
-        "badly_conditioned_hinf",
-    ],
-)
+# Near ρ_min SciPy's extended-pencil QZ, which never forms S, is the more accurate method (worst
+# error against the 32-digit solution: ours 1.8e-8, SciPy's 9.6e-9). Which of the 350 problems
+# lands more than 10x SciPy's error (and more than 1e-9 off) is decided by rounding in the last
+# Newton step: one did before the residual norms were summed row by row, two before that, none now.
+@pytest.mark.parametrize("cls", ["hinf_near_rho_min", "badly_conditioned_lqr", "badly_conditioned_hinf"])
 def test_ill_conditioned_classes_against_the_32_digit_solution(results, cls):
     # Where we and a reference disagree by more than 1e-9, we must be within 1e-9 of the exact
     # solution or within a factor 10 of SciPy's own error.

@@ -178,16 +178,25 @@ pub(crate) fn matmul_nt<const LD: usize>(
     }
 }
 
+/// Σ term(i, j) over the leading `rows × cols` block, in one partial sum per row. The rows are
+/// independent lanes (vector registers), so the chain of dependent additions is `cols` long,
+/// not `rows·cols` as in a single running sum (the compiler may not reassociate one): these
+/// small kernels are bound by such chains, not by arithmetic.
+#[inline(always)]
+pub(crate) fn lane_sum<const LD: usize>(rows: usize, cols: usize, term: impl Fn(usize, usize) -> f64) -> f64 {
+    let mut lanes = [0.0f64; LD];
+    for j in 0..cols {
+        for (i, lane) in lanes.iter_mut().enumerate().take(rows) {
+            *lane += term(i, j);
+        }
+    }
+    lanes.iter().sum()
+}
+
 /// Frobenius norm of the leading `rows × cols` block.
 #[inline]
 pub(crate) fn frobenius<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_, LD>) -> f64 {
-    let mut s = 0.0;
-    for j in 0..cols {
-        for i in 0..rows {
-            s += a[(i, j)] * a[(i, j)];
-        }
-    }
-    crate::float::sqrt(s)
+    crate::float::sqrt(lane_sum::<LD>(rows, cols, |i, j| a[(i, j)] * a[(i, j)]))
 }
 
 /// max |a_ij| over the leading `rows × cols` block (NaN entries are skipped: a compare the

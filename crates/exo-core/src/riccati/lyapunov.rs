@@ -54,16 +54,17 @@ pub(crate) struct LyapunovWork<'a, const LD: usize> {
 
 /// The eliminated symmetric Kronecker system of the last F (n ≤ 4): multipliers and U in the
 /// columns of `k` (the right-hand side's column `KDIM` is scratch), the row interchanges in
-/// `piv`; `dim` 0 until a factorization succeeded.
+/// `piv`, the pivots' reciprocals in `inv_pivot`; `dim` 0 until a factorization succeeded.
 pub(crate) struct KroneckerLu {
     k: [[f64; KDIM]; KDIM + 1],
     piv: [usize; KDIM],
+    inv_pivot: [f64; KDIM],
     dim: usize,
 }
 
 impl KroneckerLu {
     pub(crate) fn new() -> Self {
-        Self { k: [[0.0; KDIM]; KDIM + 1], piv: [0; KDIM], dim: 0 }
+        Self { k: [[0.0; KDIM]; KDIM + 1], piv: [0; KDIM], inv_pivot: [0.0; KDIM], dim: 0 }
     }
 }
 
@@ -191,7 +192,7 @@ fn kronecker<const LD: usize>(
     let n = LD.min(KRONECKER_MAX_ORDER);
     let dim = kronecker_dim::<LD>();
     // Row (i, j), i ≤ j: Σ_l F_li x_lj + Σ_l x_il F_lj = C_ij.
-    let KroneckerLu { k, piv, .. } = lu;
+    let KroneckerLu { k, piv, inv_pivot, .. } = lu;
     *k = [[0.0f64; KDIM]; KDIM + 1];
     for j in 0..n {
         for i in 0..=j {
@@ -215,16 +216,16 @@ fn kronecker<const LD: usize>(
     let tiny = f64::EPSILON * f64::EPSILON * 4.0 * big * dim as f64;
     // One elimination step per pivot column, the column index a constant of each call so that
     // the short inner loops are fully unrolled (they were dominated by loop control).
-    eliminate::<0>(k, piv, dim, tiny)?;
-    eliminate::<1>(k, piv, dim, tiny)?;
-    eliminate::<2>(k, piv, dim, tiny)?;
-    eliminate::<3>(k, piv, dim, tiny)?;
-    eliminate::<4>(k, piv, dim, tiny)?;
-    eliminate::<5>(k, piv, dim, tiny)?;
-    eliminate::<6>(k, piv, dim, tiny)?;
-    eliminate::<7>(k, piv, dim, tiny)?;
-    eliminate::<8>(k, piv, dim, tiny)?;
-    eliminate::<9>(k, piv, dim, tiny)?;
+    eliminate::<0>(k, piv, inv_pivot, dim, tiny)?;
+    eliminate::<1>(k, piv, inv_pivot, dim, tiny)?;
+    eliminate::<2>(k, piv, inv_pivot, dim, tiny)?;
+    eliminate::<3>(k, piv, inv_pivot, dim, tiny)?;
+    eliminate::<4>(k, piv, inv_pivot, dim, tiny)?;
+    eliminate::<5>(k, piv, inv_pivot, dim, tiny)?;
+    eliminate::<6>(k, piv, inv_pivot, dim, tiny)?;
+    eliminate::<7>(k, piv, inv_pivot, dim, tiny)?;
+    eliminate::<8>(k, piv, inv_pivot, dim, tiny)?;
+    eliminate::<9>(k, piv, inv_pivot, dim, tiny)?;
     lu.dim = dim;
     back_substitute(lu, x);
     Ok(())
@@ -237,15 +238,20 @@ const fn kronecker_dim<const LD: usize>() -> usize {
 }
 
 /// X from U x = (the eliminated right-hand side in column `KDIM`), unpacked symmetric.
+/// By columns of U: each unknown, once known, is eliminated from all the rows above at once
+/// (independent lanes), so the chain of dependent operations is two multiplications and a
+/// subtraction per unknown (the pivots' reciprocals are at hand), where the row-by-row dot
+/// products chained every product and a division.
+#[allow(clippy::needless_range_loop)] // as in `eliminate`: the index loops unroll, iterators did not
 fn back_substitute<const LD: usize>(lu: &KroneckerLu, x: &mut MatMut<'_, LD>) {
     let (k, dim) = (&lu.k, kronecker_dim::<LD>());
-    let mut sol = [0.0f64; KDIM];
+    let mut sol = k[KDIM];
     for r in (0..dim).rev() {
-        let mut v = k[KDIM][r];
-        for cc in r + 1..dim {
-            v -= k[cc][r] * sol[cc];
+        let v = sol[r] * lu.inv_pivot[r];
+        sol[r] = v;
+        for i in 0..r {
+            sol[i] -= k[r][i] * v;
         }
-        sol[r] = v / k[r][r];
     }
     let n = LD.min(KRONECKER_MAX_ORDER);
     for j in 0..n {
@@ -299,6 +305,7 @@ pub(crate) fn resolve<const LD: usize>(
 fn eliminate<const COL: usize>(
     k: &mut [[f64; KDIM]; KDIM + 1],
     piv: &mut [usize; KDIM],
+    inv_pivot: &mut [f64; KDIM],
     dim: usize,
     tiny: f64,
 ) -> Result<(), LyapunovError> {
@@ -322,6 +329,7 @@ fn eliminate<const COL: usize>(
     let Some(multipliers) = pivot_col.last_mut() else { return Err(LyapunovError::Singular) };
     multipliers.swap(COL, row);
     let inv = 1.0 / multipliers[COL];
+    inv_pivot[COL] = inv;
     for r in COL + 1..dim {
         multipliers[r] *= inv;
     }

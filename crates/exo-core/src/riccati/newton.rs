@@ -46,14 +46,10 @@ pub(crate) fn scale<const LD: usize>(
     dense::matmul(n, n, n, abs_p, y.rb(), x);
     // y = |A|ᵀ|P| (|Aᵀ||P| + |P||A| = y + yᵀ).
     dense::matmul(n, n, n, abs_a_t, abs_p, y);
-    let mut ss = 0.0;
-    for j in 0..n {
-        for i in 0..n {
-            let v = eq.q[(i, j)].abs() + y[(i, j)] + y[(j, i)] + x[(i, j)];
-            ss += v * v;
-        }
-    }
-    crate::float::sqrt(ss)
+    crate::float::sqrt(dense::lane_sum::<LD>(n, n, |i, j| {
+        let v = eq.q[(i, j)].abs() + y[(i, j)] + y[(j, i)] + x[(i, j)];
+        v * v
+    }))
 }
 
 /// Scratch of [`residual`]: S P and the closed loop.
@@ -82,13 +78,11 @@ pub(crate) fn residual_norm<const LD: usize>(
         }
     }
     dense::matmul(n, n, n, p, w.ac.rb(), &mut w.r);
-    let mut ss = 0.0;
     for j in 0..n {
         for i in j..n {
             let v = w.r[(i, j)] + w.r[(j, i)] + eq.q[(i, j)];
             w.r[(i, j)] = v;
             w.r[(j, i)] = v;
-            ss += if i == j { v * v } else { 2.0 * v * v };
         }
     }
     for j in 0..n {
@@ -96,7 +90,7 @@ pub(crate) fn residual_norm<const LD: usize>(
             w.ac[(i, j)] = eq.a[(i, j)] - w.sp[(i, j)];
         }
     }
-    crate::float::sqrt(ss)
+    dense::frobenius(n, n, w.r.rb())
 }
 
 /// The relative residual ‖R(P)‖_F / max([`scale`], MIN_POSITIVE), with R and A − SP left in
@@ -273,14 +267,11 @@ fn term_scale<const LD: usize>(
     let psp = dense::frobenius(n, n, y.rb());
     // x = P A; AᵀP + PA = x + xᵀ.
     dense::matmul(n, n, n, p, eq.a, x);
-    let mut ss = 0.0;
-    for j in 0..n {
-        for i in 0..n {
-            let v = x[(i, j)] + x[(j, i)];
-            ss += v * v;
-        }
-    }
-    eq.norm_q + crate::float::sqrt(ss) + psp
+    let pa = dense::lane_sum::<LD>(n, n, |i, j| {
+        let v = x[(i, j)] + x[(j, i)];
+        v * v
+    });
+    eq.norm_q + crate::float::sqrt(pa) + psp
 }
 
 /// As [`residual_norm`] (R into `w.r`, A − SP into `w.ac`, returns ‖R‖_F) with R evaluated in
@@ -425,7 +416,6 @@ pub(crate) fn residual_norm_accurate<const LD: usize>(
         (x_hi[j], x_lo[j]) = (acc.hi, acc.lo);
     }
     // R = X + Xᵀ + Q, the upper triangle mirrored.
-    let mut ss = 0.0;
     for j in 0..n {
         for i in 0..=j {
             let (s1, e1) = dd::two_sum(x_hi[j][i], x_hi[i][j]);
@@ -433,8 +423,7 @@ pub(crate) fn residual_norm_accurate<const LD: usize>(
             let (v, _) = dd::two_sum(s2, e1 + e2 + x_lo[j][i] + x_lo[i][j]);
             r[(i, j)] = v;
             r[(j, i)] = v;
-            ss += if i == j { v * v } else { 2.0 * v * v };
         }
     }
-    crate::float::sqrt(ss)
+    dense::frobenius(n, n, r.rb())
 }

@@ -248,19 +248,19 @@ fn routh_hurwitz_certificate<const NS: usize>(
     if n > 4 {
         return Verdict::Inconclusive;
     }
-    // M₁ = I, a₁ = −tr F; M_k = F M_{k−1} + a_{k−1} I, a_k = −tr(F M_k)/k.
+    // M₁ = I, a_k = −tr(F M_k)/k, M_{k+1} = F M_k + a_k I: F M₁ = F needs no product, and
+    // of F Mₙ only the trace is needed.
     let mut a = [0.0f64; 5];
-    let mut norm_f = 0.0f64;
-    for j in 0..n {
-        for i in 0..n {
-            m[(i, j)] = if i == j { 1.0 } else { 0.0 };
-            norm_f += f[(i, j)] * f[(i, j)];
-        }
-    }
-    let norm_f = crate::float::sqrt(norm_f);
+    let norm_f = dense::frobenius(n, n, f);
+    dense::copy(n, n, f, t);
     for (k, ak) in a.iter_mut().enumerate().take(n + 1).skip(1) {
-        // t = F M.
-        dense::matmul(n, n, n, f, m.rb(), t);
+        if k > 1 {
+            if k == n {
+                *ak = -dense::lane_sum::<NS>(n, n, |i, l| f[(i, l)] * m[(l, i)]) / k as f64;
+                break;
+            }
+            dense::matmul(n, n, n, f, m.rb(), t);
+        }
         let mut tr = 0.0;
         for i in 0..n {
             tr += t[(i, i)];
