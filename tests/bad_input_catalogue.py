@@ -56,6 +56,16 @@ def _filter(leg: ex.Exoskeleton, dt: float = 1e-3, **kw: Any) -> ex.HinfKalmanFi
     return ex.HinfKalmanFilter(leg, dt, **args)
 
 
+def _lifecycle(leg: ex.Exoskeleton, hinf: ex.HinfController, filt: ex.HinfKalmanFilter, state: str) -> ex.ExoController:
+    """An `ExoController` holding the pose X, brought to `state` ("unconfigured" … "active")."""
+    lifecycle = ex.ExoController(leg, ex.Reference.constant(X[[0, 2]]))
+    if state != "unconfigured":
+        lifecycle.configure(hinf, filt)
+    if state == "active":
+        lifecycle.activate(X)
+    return lifecycle
+
+
 def cases() -> list[Case]:
     leg = ex.Exoskeleton(ex.ExoParams.default())
     hinf = ex.HinfController(leg, Q, 0.01, 10.0)
@@ -182,6 +192,15 @@ def cases() -> list[Case]:
         c("SafeController", "not a controller", lambda: ex.SafeController("pd"), ex.InputError, "controller"),  # type: ignore[arg-type]  # the wrong type is the test
         c("SafeController", "gravity hold without a model", lambda: ex.SafeController(pd, ex.SafetySettings(safe_torque="gravity")), ex.ParameterError, "model"),
         c("SafeController", "estimate of shape (3,)", lambda: ex.SafeController(pd).update([0.0, 0.0, 0.0], [0.0, 0.0]), ex.InputError, "x_hat"),
+        # The lifecycle.
+        c("ExoController", "activate before configure", lambda: _lifecycle(leg, hinf, filt, "unconfigured").activate(X), ex.LifecycleError, "needs the lifecycle state \"inactive\", it is \"unconfigured\""),
+        c("ExoController", "configure while active", lambda: _lifecycle(leg, hinf, filt, "active").configure(hinf, filt), ex.LifecycleError, "it is \"active\""),
+        c("ExoController", "update rate 0 Hz", lambda: _lifecycle(leg, hinf, filt, "unconfigured").configure(hinf, filt, update_rate_hz=0.0), ex.ParameterError, "update_rate_hz"),
+        c("ExoController", "controller designed for another model", lambda: _lifecycle(ex.Exoskeleton(ex.ExoParams(**_params(m1=12.0))), hinf, filt, "unconfigured").configure(hinf, filt), ex.ParameterError, "another model"),
+        c("ExoController", "x0 of shape (3,)", lambda: _lifecycle(leg, hinf, filt, "inactive").activate([0.0, 0.0, 0.0]), ex.InputError, "x0"),
+        c("ExoController", "measurement without knee/position", lambda: _lifecycle(leg, hinf, filt, "active").update(0.0, 1e-3, {"hip/position": 0.3}), ex.InputError, "knee/position"),
+        c("ExoController", "measurement not a mapping", lambda: _lifecycle(leg, hinf, filt, "active").update(0.0, 1e-3, [0.3, 0.5]), ex.InputError, "mapping"),  # type: ignore[arg-type]  # the wrong type is the test
+        c("ExoController", "safety settings changed while active", lambda: _lifecycle(leg, hinf, filt, "active").set_safety(ex.SafetySettings()), ex.LifecycleError, "it is \"active\""),
         # The Riccati solver.
         c("care", "A not square", lambda: ex.care(np.ones((4, 3)), B, np.eye(4), np.eye(2)), ex.InputError, "A"),
         c("care", "R singular", lambda: ex.care(A, B, np.eye(4), np.zeros((2, 2))), ex.ExohinfError, "R"),

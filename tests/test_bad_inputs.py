@@ -33,7 +33,7 @@ def test_every_public_callable_is_in_the_catalogue() -> None:
     covered = {c.target for c in CASES}
     exempt = {
         # Exceptions and a warning: raised, not called with data.
-        "ExohinfError", "InputError", "ParameterError", "RiccatiError", "SampledDataWarning",
+        "ExohinfError", "InputError", "LifecycleError", "ParameterError", "RiccatiError", "SampledDataWarning",
         # Read-only results (no inputs of their own).
         "RiccatiReport",
         # The comparison study's batch runner (in progress elsewhere; its jobs go through the

@@ -8,6 +8,7 @@ State x = [θ1, θ̇1, θ2, θ̇2] (rad, rad/s), input u = [τ1, τ2] (N·m).
 from exohinf._errors import (
     ExohinfError,
     InputError,
+    LifecycleError,
     ParameterError,
     RiccatiError,
     SampledDataWarning,
@@ -35,6 +36,7 @@ from exohinf._exohinf import (
     SlidingModeController,
 )
 from exohinf._exohinf import Fault, SafeController, SafetySettings
+from exohinf._exohinf import ExoController
 from exohinf._exohinf import LqrController, PythonController, plant_step
 from exohinf.sim import SimResult, simulate
 from exohinf.batch import BatchResult, Job, map_on_dask, simulate_batch
@@ -44,6 +46,7 @@ __all__ = [
     "Exoskeleton",
     "ExohinfError",
     "InputError",
+    "LifecycleError",
     "ParameterError",
     "RiccatiError",
     "SampledDataWarning",
@@ -68,6 +71,7 @@ __all__ = [
     "Fault",
     "SafeController",
     "SafetySettings",
+    "ExoController",
     "RiccatiReport",
     "care",
     "hinf_care",

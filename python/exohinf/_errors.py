@@ -31,5 +31,17 @@ class RiccatiError(ExohinfError, np.linalg.LinAlgError):
         self.reason = reason
 
 
+class LifecycleError(ExohinfError, RuntimeError):
+    """A lifecycle call out of order (``ExoController``): e.g. ``activate`` before ``configure``,
+    ``configure`` while active. ``expected`` and ``found`` name the states ("unconfigured",
+    "inactive", "active").
+    """
+
+    def __init__(self, message: str, expected: str, found: str) -> None:
+        super().__init__(message)
+        self.expected = expected
+        self.found = found
+
+
 class SampledDataWarning(RuntimeWarning):
     """A controller whose zero-order-hold closed loop is unstable at its sample period."""

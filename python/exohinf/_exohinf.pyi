@@ -1,7 +1,7 @@
 """Type stubs of the Rust extension ``exohinf._exohinf``."""
 
 from functools import partial
-from typing import Any, Callable, ClassVar, Iterable, Literal, Sequence, Union, final
+from typing import Any, Callable, ClassVar, Iterable, Literal, Mapping, Sequence, Union, final
 
 import numpy as np
 import numpy.typing as npt
@@ -38,6 +38,7 @@ __all__ = [
     "Fault",
     "FAULT_NAMES",
     "run_loop",
+    "ExoController",
     "RiccatiReport",
     "care",
     "hinf_care",
@@ -377,6 +378,39 @@ class SafeController:
     def model(self) -> Exoskeleton: ...
     @property
     def dt(self) -> float: ...
+
+@final
+class ExoController:
+    """The H∞ controller and filter behind the ros2_control lifecycle, one tick per ``update``."""
+
+    STATE_INTERFACES: ClassVar[tuple[str, str]]
+    COMMAND_INTERFACES: ClassVar[tuple[str, str]]
+    ESTIMATED_INTERFACES: ClassVar[tuple[str, str, str, str]]
+    def __new__(cls, model: Exoskeleton, reference: Reference) -> Self: ...
+    def configure(
+        self, controller: HinfController, filter: HinfKalmanFilter, update_rate_hz: float = 1000.0,
+    ) -> None: ...
+    def activate(self, x0: _ArrayLike) -> None: ...
+    def deactivate(self) -> None: ...
+    def update(
+        self, t: float, dt: float, measurement: Mapping[str, float | None] | None,
+    ) -> Literal["ok", "inactive", "period_mismatch", "degraded"]: ...
+    @property
+    def command(self) -> dict[str, float]: ...
+    @property
+    def estimate(self) -> dict[str, float]: ...
+    @property
+    def controller_status(self) -> str: ...
+    @property
+    def estimator_status(self) -> str: ...
+    @property
+    def state(self) -> Literal["unconfigured", "inactive", "active"]: ...
+    @property
+    def update_rate_hz(self) -> float: ...
+    def set_safety(self, safety: SafetySettings) -> None: ...
+    @property
+    def flags(self) -> list[str]: ...
+    def clear_faults(self) -> None: ...
 
 @final
 class Fault:

@@ -205,6 +205,11 @@ impl LinearHinfFilter {
         &self.p
     }
 
+    /// The initial covariance, which `reset` restores.
+    pub fn p0(&self) -> &Mat4 {
+        &self.p0
+    }
+
     /// Measurement updates that fell back to θ = 0 since construction or the last reset.
     pub fn fallbacks(&self) -> u64 {
         self.fallbacks
@@ -318,6 +323,11 @@ impl HinfKalmanFilter {
     /// The recursion state: estimate, covariance, settings and fallback counter.
     pub fn core(&self) -> &LinearHinfFilter {
         &self.core
+    }
+
+    /// RK4 substeps of the time update.
+    pub fn substeps(&self) -> u32 {
+        self.substeps
     }
 
     pub fn dt(&self) -> f64 {

@@ -182,6 +182,11 @@ impl<T: Trajectory> ExoController<T> {
         self.state
     }
 
+    /// The model the controller and the filter are built on.
+    pub fn model(&self) -> &Exoskeleton {
+        &self.model
+    }
+
     /// Configured update rate [Hz] (0 before `configure`).
     pub fn update_rate_hz(&self) -> f64 {
         if self.period > 0.0 {

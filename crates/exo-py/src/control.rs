@@ -54,7 +54,7 @@ fn parameter(message: String) -> PyErr {
     error(Kind::Parameter, message)
 }
 
-fn config_error(e: ConfigError) -> PyErr {
+pub(crate) fn config_error(e: ConfigError) -> PyErr {
     match e {
         ConfigError::Riccati(r) => riccati_error(e.to_string(), r.name()),
         ConfigError::Model(_) => error(Kind::Input, e.to_string()),
@@ -86,7 +86,7 @@ fn reference_point(
 #[pyclass(name = "HinfController", module = "exohinf")]
 #[derive(Clone)]
 pub struct PyHinfController {
-    inner: HinfController,
+    pub(crate) inner: HinfController,
 }
 
 impl ControllerHandle for PyHinfController {

@@ -43,6 +43,18 @@ pub fn riccati_error(message: impl Into<String>, reason: &str) -> PyErr {
     })
 }
 
+/// `LifecycleError(message, expected, found)`: a lifecycle call out of order.
+pub fn lifecycle_error(message: impl Into<String>, expected: &str, found: &str) -> PyErr {
+    let message = message.into();
+    Python::attach(|py| match errors_module(py).and_then(|m| m.getattr("LifecycleError")) {
+        Ok(class) => match class.call1((message, expected, found)) {
+            Ok(instance) => PyErr::from_value(instance),
+            Err(e) => e,
+        },
+        Err(e) => e,
+    })
+}
+
 fn errors_module(py: Python<'_>) -> PyResult<Bound<'_, PyModule>> {
     PyModule::import(py, "exohinf._errors")
 }

@@ -9,6 +9,7 @@ mod convert;
 mod errors;
 mod faults;
 mod filter;
+mod lifecycle;
 mod model;
 mod pycontroller;
 mod riccati;
@@ -29,6 +30,7 @@ fn _exohinf(m: &Bound<'_, PyModule>) -> PyResult<()> {
     safety::register(m)?;
     faults::register(m)?;
     rt::register(m)?;
+    lifecycle::register(m)?;
     riccati::register(m)?;
     Ok(())
 }

@@ -2,7 +2,7 @@
 //! call per run and releases the GIL while exo-sim runs; it returns a dict of NumPy arrays
 //! that `exohinf.sim.SimResult` wraps.
 
-use exo_core::control::{ControlStatus, Trajectory};
+use exo_core::control::{ControlStatus, RefPoint, Trajectory};
 use exo_core::trajectory::{
     spline_second_derivatives, Constant, CubicSpline, MinJerkSegment, MinJerkSteps, Multisine, Sine, SplineEnd,
 };
@@ -22,7 +22,7 @@ use crate::model::PyExoskeleton;
 /// Names of the controller status codes (index = code).
 pub const CONTROL_STATUS_NAMES: [&str; 4] = ["ok", "held_last_gain", "non_finite_input", "faulted"];
 
-fn control_status_code(s: ControlStatus) -> u8 {
+pub(crate) fn control_status_code(s: ControlStatus) -> u8 {
     match s {
         ControlStatus::Ok => 0,
         ControlStatus::HeldLastGain => 1,
@@ -103,6 +103,16 @@ impl RefData {
             Self::Multisine { offset, sines } => f(&Multisine::new(*offset, [&sines[0], &sines[1]])?),
             Self::Spline { t, y, m, end } => f(&CubicSpline::new(t, [&y[0], &y[1]], [&m[0], &m[1]], *end)?),
         })
+    }
+}
+
+/// The data sampled as the core trajectory (the lifecycle's reference). The data were validated
+/// when the `Reference` was built, so the check cannot fail; if it did, the NaN reference would
+/// latch the safety layer's non-finite fault.
+impl Trajectory for RefData {
+    fn at(&self, t: f64) -> RefPoint {
+        let nan = Vec2::repeat(f64::NAN);
+        self.with(|trajectory| trajectory.at(t)).unwrap_or(RefPoint { q: nan, dq: nan, ddq: nan })
     }
 }
 
