@@ -518,6 +518,19 @@ def test_extreme_magnitudes_give_the_exactly_scaled_solution():
         assert rel(P / beta, P_ref) <= AGREE, (ka, kb)
 
 
+def test_weights_far_below_a_unit_A_keep_their_solution():
+    # A of unit size fixes the scaled frame, so B Bᵀ and Q stay near 1e-170 … 1e-280, whose
+    # squares underflow (P = 0 came back, with a residual of 0, while the norms underflowed).
+    # PSP is then far below rounding: P is the Lyapunov solution of AᵀP + PA + Q = 0 (SciPy).
+    A, _ = EXO.jacobians(np.array([0.2, 1.0, 0.5, -1.0]), np.array([3.0, 1.0]))
+    A = A - 5.0 * np.eye(4)  # Hurwitz: the Lyapunov solution is the stabilizing one
+    for e in [1e-170, 1e-220, 1e-280]:
+        Q = np.diag([100.0, 1.0, 100.0, 1.0]) * e
+        P = exohinf.care(A, np.ones((4, 2)) * math.sqrt(e), Q, np.eye(2))
+        P_ref = sl.solve_continuous_lyapunov(A.T, -Q / e) * e
+        assert rel(P / e, P_ref / e) <= 1e-12, e
+
+
 def test_a_solution_float64_cannot_hold_is_a_typed_error():
     # −2ap + q = 0 (B = 0): p = q/(2|a|).
     assert exohinf.care([[-(2.0**-100)]], [[0.0]], [[2.0**900]], [[1.0]])[0, 0] == 2.0**999

@@ -167,6 +167,10 @@ fn check_solution<const N: usize>(
 ) {
     assert!(finite(p), "Ok with a non-finite P: {p:?}");
     let [a, s, q, p] = &unit_frame(a, s, q, p);
+    let f = a - s * p;
+    if std::env::var_os("EXO_FUZZ_EXPLAIN").is_some() {
+        eprintln!("A = {a}S = {s}Q = {q}P = {p}report = {report:?}\nsettings = {settings:?}\nA - SP = {f}");
+    }
     let pmax = p.abs().max();
     assert!((p - p.transpose()).abs().max() <= 1e-12 * pmax, "P not symmetric: {p:?}");
     assert!(report.residual <= settings.max_residual, "reported residual {} > max", report.residual);
@@ -177,10 +181,6 @@ fn check_solution<const N: usize>(
             "recomputed residual {residual:e} (report {:e})",
             report.residual
         );
-    }
-    let f = a - s * p;
-    if std::env::var_os("EXO_FUZZ_EXPLAIN").is_some() {
-        eprintln!("A = {a}S = {s}Q = {q}P = {p}report = {report:?}\nsettings = {settings:?}\nA - SP = {f}");
     }
     if finite(&f) {
         let f = DMatrix::from_column_slice(N, N, f.as_slice());

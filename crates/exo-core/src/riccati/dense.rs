@@ -193,10 +193,52 @@ pub(crate) fn lane_sum<const LD: usize>(rows: usize, cols: usize, term: impl Fn(
     lanes.iter().sum()
 }
 
-/// Frobenius norm of the leading `rows × cols` block.
+/// The Frobenius norm of the leading `rows × cols` block of entries `entry(i, j)`: the plain
+/// sum of squares while it lies safely inside the range, else (entries below ≈ 1e-145, whose
+/// squares lose bits or vanish, or a sum that overflows) recomputed scaled by the largest entry
+/// ([`norm_rescaled`]), so that tiny and huge data keep their norms. NaN stays NaN.
+#[inline(always)]
+pub(crate) fn norm_of<const LD: usize>(rows: usize, cols: usize, entry: impl Fn(usize, usize) -> f64) -> f64 {
+    let ss = lane_sum::<LD>(rows, cols, |i, j| {
+        let v = entry(i, j);
+        v * v
+    });
+    if ss > 1e-290 && ss < 1e300 {
+        crate::float::sqrt(ss)
+    } else {
+        norm_rescaled::<LD>(rows, cols, ss, entry)
+    }
+}
+
+/// [`norm_of`] outside the safe range of the plain sum of squares `ss`: ‖entry / m‖_F · m with
+/// m the largest |entry| (0 for a zero block, ∞ with an infinite entry).
+#[cold]
+fn norm_rescaled<const LD: usize>(rows: usize, cols: usize, ss: f64, entry: impl Fn(usize, usize) -> f64) -> f64 {
+    if ss.is_nan() {
+        return ss;
+    }
+    let mut big = 0.0f64;
+    for j in 0..cols {
+        for i in 0..rows {
+            let v = entry(i, j).abs();
+            if v > big {
+                big = v;
+            }
+        }
+    }
+    if big == 0.0 || !big.is_finite() {
+        return big;
+    }
+    big * crate::float::sqrt(lane_sum::<LD>(rows, cols, |i, j| {
+        let v = entry(i, j) / big;
+        v * v
+    }))
+}
+
+/// Frobenius norm of the leading `rows × cols` block ([`norm_of`]).
 #[inline]
 pub(crate) fn frobenius<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_, LD>) -> f64 {
-    crate::float::sqrt(lane_sum::<LD>(rows, cols, |i, j| a[(i, j)] * a[(i, j)]))
+    norm_of::<LD>(rows, cols, |i, j| a[(i, j)])
 }
 
 /// max |a_ij| over the leading `rows × cols` block (NaN entries are skipped: a compare the

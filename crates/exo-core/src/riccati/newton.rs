@@ -46,10 +46,7 @@ pub(crate) fn scale<const LD: usize>(
     dense::matmul(n, n, n, abs_p, y.rb(), x);
     // y = |A|ᵀ|P| (|Aᵀ||P| + |P||A| = y + yᵀ).
     dense::matmul(n, n, n, abs_a_t, abs_p, y);
-    crate::float::sqrt(dense::lane_sum::<LD>(n, n, |i, j| {
-        let v = eq.q[(i, j)].abs() + y[(i, j)] + y[(j, i)] + x[(i, j)];
-        v * v
-    }))
+    dense::norm_of::<LD>(n, n, |i, j| eq.q[(i, j)].abs() + y[(i, j)] + y[(j, i)] + x[(i, j)])
 }
 
 /// Scratch of [`residual`]: S P and the closed loop.
@@ -267,11 +264,7 @@ fn term_scale<const LD: usize>(
     let psp = dense::frobenius(n, n, y.rb());
     // x = P A; AᵀP + PA = x + xᵀ.
     dense::matmul(n, n, n, p, eq.a, x);
-    let pa = dense::lane_sum::<LD>(n, n, |i, j| {
-        let v = x[(i, j)] + x[(j, i)];
-        v * v
-    });
-    eq.norm_q + crate::float::sqrt(pa) + psp
+    eq.norm_q + dense::norm_of::<LD>(n, n, |i, j| x[(i, j)] + x[(j, i)]) + psp
 }
 
 /// As [`residual_norm`] (R into `w.r`, A − SP into `w.ac`, returns ‖R‖_F) with R evaluated in

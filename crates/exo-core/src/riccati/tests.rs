@@ -2,7 +2,7 @@
 
 use nalgebra::{Complex, SMatrix};
 
-use super::dense::{MatMut, MatRef};
+use super::dense::{self, MatMut, MatRef};
 use super::lyapunov::{KroneckerLu, LyapunovWork};
 use super::newton::{self, Counters, Equation, NewtonWork, ResidualWork};
 use super::*;
@@ -444,6 +444,54 @@ fn extreme_magnitudes_are_solved_in_an_exactly_scaled_frame() {
     assert_eq!(ok(lyapunov(-pow2(100), pow2(-900))).p[0], pow2(-1001));
     let below = lyapunov(-pow2(200), pow2(-900));
     assert_eq!(below.err(), Some(RiccatiError::SolutionOutOfRange { exponent: -1100 }));
+}
+
+#[test]
+fn weights_far_below_a_unit_a_keep_their_solution() {
+    // A ≈ 1 fixes the scaled frame, so S and Q stay near 1e-170 in it: their squares underflow.
+    // P solves AᵀP + PA + Q = 0 to ≈ 1e-170 (PSP ≈ 1e-510 is far below rounding). The norms of
+    // the residual and its scale once underflowed to 0 and P = 0 came back with a residual of 0.
+    let a = SMatrix::<f64, 2, 2>::new(-1.0, 0.5, 0.2, -2.0);
+    for e in [1e-170, 1e-200, 1e-280] {
+        let q = SMatrix::<f64, 2, 2>::new(3.0, 1.0, 1.0, 2.0) * e;
+        let s = SMatrix::<f64, 2, 2>::identity() * e;
+        let sol = ok(solve(&a, &s, &q, &RiccatiSettings::care()));
+        // The Lyapunov solution by the 3×3 symmetric Kronecker system (p11, p12, p22).
+        let k = SMatrix::<f64, 3, 3>::new(
+            2.0 * a[(0, 0)],
+            2.0 * a[(1, 0)],
+            0.0,
+            a[(0, 1)],
+            a[(0, 0)] + a[(1, 1)],
+            a[(1, 0)],
+            0.0,
+            2.0 * a[(0, 1)],
+            2.0 * a[(1, 1)],
+        );
+        let Some(x) = k.lu().solve(&nalgebra::Vector3::new(-q[(0, 0)], -q[(0, 1)], -q[(1, 1)])) else { unreachable!() };
+        let expected = SMatrix::<f64, 2, 2>::new(x[0], x[1], x[1], x[2]);
+        // Compared at unit size: nalgebra's norms of 1e-170 matrices underflow too.
+        let (p, expected) = (sol.p / e, expected / e);
+        assert!((p - expected).norm() <= 1e-14 * expected.norm(), "{e:e}: {p} vs {expected}");
+        assert!(sol.report.residual <= 1e-15, "{e:e}: {:?}", sol.report);
+    }
+}
+
+#[test]
+fn norms_keep_tiny_and_huge_entries() {
+    let norm = |m: SMatrix<f64, 2, 2>| dense::frobenius(2, 2, MatRef::new(&m.data.0));
+    let unit = SMatrix::<f64, 2, 2>::new(3.0, 0.0, 4.0, 0.0);
+    for scale in [1.0, 1e-170, 1e-310, 1e200, 1e300] {
+        let expected = 5.0 * scale;
+        assert!(
+            (norm(unit * scale) - expected).abs() <= 4.0 * f64::EPSILON * expected,
+            "{scale:e}: {}",
+            norm(unit * scale)
+        );
+    }
+    assert_eq!(norm(SMatrix::zeros()), 0.0);
+    assert!(norm(SMatrix::<f64, 2, 2>::new(1e-300, f64::NAN, 0.0, 0.0)).is_nan());
+    assert_eq!(norm(SMatrix::<f64, 2, 2>::new(1e-300, f64::INFINITY, 0.0, 0.0)), f64::INFINITY);
 }
 
 /// Newton's method from `p0` through the crate-internal iteration: (P, counters).
