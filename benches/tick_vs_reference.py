@@ -6,6 +6,8 @@ same run on the same gait samples. Prints medians and their ratio and writes a J
 
 Each Python-API tick is two FFI calls (`HinfKalmanFilter.step`, `HinfController.update`), so
 the figure includes the binding overhead; the Rust tick alone is in `cargo bench --bench tick`.
+The same tick through the lifecycle (`ExoController.update`: one call, the reference sampled in
+Rust, the measurement a mapping of the state interfaces) is timed too.
 BLAS runs single-threaded (set before NumPy is imported), the fair setting for 4×4 problems.
 """
 
@@ -44,6 +46,17 @@ def time_ticks(controller, estimator, samples, qd, dqd, ddqd) -> list[float]:
     return times
 
 
+def time_lifecycle(lifecycle, samples, t, dt) -> list[float]:
+    """Per-tick wall times [s] of `ExoController.update` over the samples."""
+    times = []
+    for y, tk in zip(samples, t):
+        measurement = {"hip/position": float(y[0]), "knee/position": float(y[1])}
+        start = time.perf_counter()
+        lifecycle.update(float(tk), dt, measurement)
+        times.append(time.perf_counter() - start)
+    return times
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ticks", type=int, default=2000)
@@ -58,6 +71,10 @@ def main() -> None:
 
     leg = exohinf.Exoskeleton(exohinf.ExoParams.default())
     rust = time_ticks(design.controller(leg), design.filter(leg), samples, qd, dqd, ddqd)
+    lifecycle = exohinf.ExoController(leg, gait.reference)
+    lifecycle.configure(design.controller(leg), design.filter(leg), update_rate_hz=1.0 / design.dt)
+    lifecycle.activate(exohinf.Exoskeleton.state(qd[0], dqd[0]))
+    hosted = time_lifecycle(lifecycle, samples, t, design.dt)
 
     ref_leg = ref.Exoskeleton(ref.ExoParams.default())
     ref_controller = ref.HinfController(ref_leg, np.diag(design.q), design.r, design.rho, dt=design.dt)
@@ -74,12 +91,14 @@ def main() -> None:
         "ticks_numpy_reference": len(numpy),
         "python_api_median_us": rust_median * 1e6,
         "python_api_p99_us": float(np.percentile(rust, 99)) * 1e6,
+        "lifecycle_median_us": statistics.median(hosted) * 1e6,
         "numpy_reference_median_us": numpy_median * 1e6,
         "speedup_median": numpy_median / rust_median,
         "python": platform.python_version(),
         "machine": platform.machine(),
     }
     print(f"python API tick (Rust):  median {result['python_api_median_us']:9.2f} µs  (p99 {result['python_api_p99_us']:.2f} µs, {len(rust)} ticks)")
+    print(f"lifecycle update (Rust): median {result['lifecycle_median_us']:9.2f} µs  ({len(hosted)} ticks)")
     print(f"NumPy/SciPy reference:   median {result['numpy_reference_median_us']:9.2f} µs  ({len(numpy)} ticks)")
     print(f"ratio (reference / Rust): {result['speedup_median']:.0f}x")
     out = Path(args.out)
