@@ -99,6 +99,9 @@ def test_states_and_statuses() -> None:
     assert lifecycle.update(2 * DT, DT, None) == "degraded"
     assert lifecycle.estimator_status == "measurement_rejected" and lifecycle.controller_status == "ok"
     assert lifecycle.update(3 * DT, DT, {"hip/position": None, "knee/position": 0.5}) == "degraded"
+    assert lifecycle.update(3 * DT, DT, {"hip/position": 0.2, "knee/position": math.inf}) == "degraded"
+    assert lifecycle.estimator_status == "measurement_rejected"
+    assert all(math.isfinite(v) for v in lifecycle.command.values())
     with pytest.raises(ex.LifecycleError) as refused:
         lifecycle.activate(x0)
     assert (refused.value.expected, refused.value.found) == ("inactive", "active")

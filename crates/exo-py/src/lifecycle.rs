@@ -40,7 +40,7 @@ fn refused(e: LifecycleError) -> PyErr {
 }
 
 /// The joint angles of a measurement mapping: both state interfaces must be there; a value of
-/// None or NaN is a missing sample (predicted through, counted by the watchdog).
+/// None or non-finite is a missing sample (predicted through, counted by the watchdog).
 fn measurement(obj: Option<&Bound<'_, PyAny>>) -> PyResult<JointMeasurement> {
     let Some(obj) = obj else { return Ok(JointMeasurement::MISSING) };
     let map = obj.cast::<PyMapping>().map_err(|_| {
@@ -145,8 +145,8 @@ impl PyExoController {
     }
 
     /// One tick at time `t` [s] over the period `dt` [s]: `measurement` maps the state
-    /// interfaces to the joint angles [rad] (None, or a None / NaN value: the sample is missing,
-    /// predicted through). Writes `command` and `estimate` and returns the status: "ok",
+    /// interfaces to the joint angles [rad] (None, or a None / non-finite value: the sample is
+    /// missing, predicted through). Writes `command` and `estimate` and returns the status: "ok",
     /// "inactive" (zero efforts), "period_mismatch" (`dt` more than 1 % off the configured
     /// period, which was used) or "degraded" (see `controller_status`, `estimator_status`).
     #[pyo3(signature = (t, dt, measurement))]
