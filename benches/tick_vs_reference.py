@@ -7,7 +7,8 @@ same run on the same gait samples. Prints medians and their ratio and writes a J
 Each Python-API tick is two FFI calls (`HinfKalmanFilter.step`, `HinfController.update`), so
 the figure includes the binding overhead; the Rust tick alone is in `cargo bench --bench tick`.
 The same tick through the lifecycle (`ExoController.update`: one call, the reference sampled in
-Rust, the measurement a mapping of the state interfaces) is timed too.
+Rust, the measurement a mapping of the state interfaces) is timed too, with the gait's multisine
+and with the same gait recorded as a 10 000-knot spline (one binary search more per tick).
 BLAS runs single-threaded (set before NumPy is imported), the fair setting for 4×4 problems.
 """
 
@@ -46,8 +47,13 @@ def time_ticks(controller, estimator, samples, qd, dqd, ddqd) -> list[float]:
     return times
 
 
-def time_lifecycle(lifecycle, samples, t, dt) -> list[float]:
-    """Per-tick wall times [s] of `ExoController.update` over the samples."""
+def time_lifecycle(leg, design, reference, samples, t) -> list[float]:
+    """Per-tick wall times [s] of `ExoController.update` over the samples, tracking `reference`."""
+    lifecycle = exohinf.ExoController(leg, reference)
+    lifecycle.configure(design.controller(leg), design.filter(leg), update_rate_hz=1.0 / design.dt)
+    q0, dq0, _ = reference.evaluate(0.0)
+    lifecycle.activate(exohinf.Exoskeleton.state(q0, dq0))
+    dt = design.dt
     times = []
     for y, tk in zip(samples, t):
         measurement = {"hip/position": float(y[0]), "knee/position": float(y[1])}
@@ -71,10 +77,10 @@ def main() -> None:
 
     leg = exohinf.Exoskeleton(exohinf.ExoParams.default())
     rust = time_ticks(design.controller(leg), design.filter(leg), samples, qd, dqd, ddqd)
-    lifecycle = exohinf.ExoController(leg, gait.reference)
-    lifecycle.configure(design.controller(leg), design.filter(leg), update_rate_hz=1.0 / design.dt)
-    lifecycle.activate(exohinf.Exoskeleton.state(qd[0], dqd[0]))
-    hosted = time_lifecycle(lifecycle, samples, t, design.dt)
+    hosted = time_lifecycle(leg, design, gait.reference, samples, t)
+    t_recorded = np.arange(10_000) * design.dt
+    recorded = exohinf.Reference.from_samples(t_recorded, gait.reference.evaluate(t_recorded)[0])
+    hosted_spline = time_lifecycle(leg, design, recorded, samples, t)
 
     ref_leg = ref.Exoskeleton(ref.ExoParams.default())
     ref_controller = ref.HinfController(ref_leg, np.diag(design.q), design.r, design.rho, dt=design.dt)
@@ -92,6 +98,7 @@ def main() -> None:
         "python_api_median_us": rust_median * 1e6,
         "python_api_p99_us": float(np.percentile(rust, 99)) * 1e6,
         "lifecycle_median_us": statistics.median(hosted) * 1e6,
+        "lifecycle_spline_10k_median_us": statistics.median(hosted_spline) * 1e6,
         "numpy_reference_median_us": numpy_median * 1e6,
         "speedup_median": numpy_median / rust_median,
         "python": platform.python_version(),
@@ -99,6 +106,7 @@ def main() -> None:
     }
     print(f"python API tick (Rust):  median {result['python_api_median_us']:9.2f} µs  (p99 {result['python_api_p99_us']:.2f} µs, {len(rust)} ticks)")
     print(f"lifecycle update (Rust): median {result['lifecycle_median_us']:9.2f} µs  ({len(hosted)} ticks)")
+    print(f"  10 000-knot spline:    median {result['lifecycle_spline_10k_median_us']:9.2f} µs  ({len(hosted_spline)} ticks)")
     print(f"NumPy/SciPy reference:   median {result['numpy_reference_median_us']:9.2f} µs  ({len(numpy)} ticks)")
     print(f"ratio (reference / Rust): {result['speedup_median']:.0f}x")
     out = Path(args.out)

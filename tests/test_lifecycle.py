@@ -18,6 +18,9 @@ DT = 1e-3
 Q = np.diag([1e4, 10.0, 1e4, 10.0])
 GAIT = ex.Reference.multisine([0.2, 0.5], hip=[[0.35, 0.9, 0.0], [0.05, 1.8, 0.5]], knee=[[0.45, 0.9, -1.2], [0.15, 1.8, 0.3]])
 LEG = ex.Exoskeleton()
+# The same gait recorded at 1 kHz over 2 s: a spline reference of 2001 knots.
+T_RECORDED = np.arange(2001) * DT
+RECORDED = ex.Reference.from_samples(T_RECORDED, GAIT.evaluate(T_RECORDED)[0])
 
 
 def controller() -> ex.HinfController:
@@ -50,8 +53,9 @@ def test_interfaces_are_the_ros2_control_names() -> None:
     assert ex.ExoController.ESTIMATED_INTERFACES == ("hip/position", "hip/velocity", "knee/position", "knee/velocity")
 
 
-def test_update_is_the_filter_then_the_controller_in_closed_loop() -> None:
-    lifecycle, x = start()
+@pytest.mark.parametrize("reference", [GAIT, RECORDED], ids=["multisine", "spline"])
+def test_update_is_the_filter_then_the_controller_in_closed_loop(reference: ex.Reference) -> None:
+    lifecycle, x = start(reference)
     ctl, filt = controller(), estimator()
     ctl.reset(x)
     filt.reset(x)
@@ -63,7 +67,7 @@ def test_update_is_the_filter_then_the_controller_in_closed_loop() -> None:
         effort = np.array([lifecycle.command[name] for name in ex.ExoController.COMMAND_INTERFACES])
         estimate = np.array([lifecycle.estimate[name] for name in ex.ExoController.ESTIMATED_INTERFACES])
         x_hat = filt.step(x[[0, 2]], u)
-        q_d, dq_d, ddq_d = GAIT.evaluate(t)
+        q_d, dq_d, ddq_d = reference.evaluate(t)
         u = ctl.update(x_hat, q_d, dq_d, ddq_d)
         worst_effort = max(worst_effort, float(np.max(np.abs(effort - u))))
         worst_estimate = max(worst_estimate, float(np.max(np.abs(estimate - x_hat))))

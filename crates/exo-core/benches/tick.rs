@@ -97,7 +97,7 @@ fn benches(c: &mut Criterion) {
 }
 
 /// 100 000 consecutive ticks in closed loop with the plant, each timed alone.
-fn worst_case(m: Exoskeleton, gait: Multisine<'static>) {
+fn worst_case(m: Exoskeleton, gait: Multisine<&'static [Sine; 2]>) {
     let mut tick = ExoController::new(m, gait);
     tick.configure(&LifecycleSettings {
         update_rate_hz: 1.0 / DT,

@@ -1,6 +1,8 @@
-//! Reference trajectories that borrow their data (no allocation): constant poses, minimum-jerk
-//! setpoint sequences, multisines per joint, and C² cubic splines (natural or periodic) whose
-//! coefficients are computed into caller-provided slices. q̇ and q̈ are analytic; every value
+//! Reference trajectories over any storage of their data — borrowed slices on the real-time
+//! path (no allocation), owned vectors in a host such as the Python bindings, validated once
+//! when built: constant poses, minimum-jerk setpoint sequences, multisines per joint, and C²
+//! cubic splines (natural or periodic) whose coefficients are computed into caller-provided
+//! slices. q̇ and q̈ are analytic; every value
 //! is finite for finite t, held constant outside the span (or wrapped when periodic); a NaN t
 //! gives the initial pose for steps and natural splines.
 
@@ -41,18 +43,18 @@ pub struct MinJerkSegment {
 /// / duration, so q̇ = q̈ = 0 at both ends of every move (Flash & Hogan, 1985). Before the first
 /// move the pose is `q0`, between and after moves the last target is held.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct MinJerkSteps<'a> {
+pub struct MinJerkSteps<S> {
     q0: Vec2,
-    segments: &'a [MinJerkSegment],
+    segments: S,
 }
 
-impl<'a> MinJerkSteps<'a> {
+impl<S: AsRef<[MinJerkSegment]>> MinJerkSteps<S> {
     /// Checks that every value is finite, durations are > 0 and each move starts no earlier
     /// than the previous one ends.
-    pub fn new(q0: Vec2, segments: &'a [MinJerkSegment]) -> Result<Self, ParamError> {
+    pub fn new(q0: Vec2, segments: S) -> Result<Self, ParamError> {
         check_finite("q0", q0.iter().copied())?;
         let mut previous_end = f64::NEG_INFINITY;
-        for s in segments {
+        for s in segments.as_ref() {
             check_finite("segment", [s.t_start, s.duration, s.q_target[0], s.q_target[1]])?;
             if s.duration <= 0.0 {
                 return Err(invalid("segment.duration", s.duration, "> 0"));
@@ -64,21 +66,27 @@ impl<'a> MinJerkSteps<'a> {
         }
         Ok(Self { q0, segments })
     }
+
+    /// The moves, in order.
+    pub fn segments(&self) -> &[MinJerkSegment] {
+        self.segments.as_ref()
+    }
 }
 
-impl Trajectory for MinJerkSteps<'_> {
+impl<S: AsRef<[MinJerkSegment]>> Trajectory for MinJerkSteps<S> {
     fn at(&self, t: f64) -> RefPoint {
+        let segments = self.segments.as_ref();
         // Index of the last move started at t (none: before the first).
-        let started = self.segments.partition_point(|s| s.t_start <= t);
+        let started = segments.partition_point(|s| s.t_start <= t);
         let Some(i) = started.checked_sub(1) else {
             return RefPoint { q: self.q0, ..RefPoint::default() };
         };
-        let s = &self.segments[i];
+        let s = &segments[i];
         let tau = (t - s.t_start) / s.duration;
         if tau >= 1.0 {
             return RefPoint { q: s.q_target, ..RefPoint::default() };
         }
-        let from = if i == 0 { self.q0 } else { self.segments[i - 1].q_target };
+        let from = if i == 0 { self.q0 } else { segments[i - 1].q_target };
         let delta = s.q_target - from;
         let (t2, t3) = (tau * tau, tau * tau * tau);
         let shape = t3 * (10.0 - 15.0 * tau + 6.0 * t2);
@@ -98,16 +106,16 @@ pub struct Sine {
 
 /// q_j(t) = offset_j + Σᵢ aᵢ sin(2π fᵢ t + φᵢ) per joint, defined for every t.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Multisine<'a> {
+pub struct Multisine<S> {
     offset: Vec2,
-    components: [&'a [Sine]; 2],
+    components: [S; 2],
 }
 
-impl<'a> Multisine<'a> {
+impl<S: AsRef<[Sine]>> Multisine<S> {
     /// Checks that every value is finite and frequencies are ≥ 0.
-    pub fn new(offset: Vec2, components: [&'a [Sine]; 2]) -> Result<Self, ParamError> {
+    pub fn new(offset: Vec2, components: [S; 2]) -> Result<Self, ParamError> {
         check_finite("offset", offset.iter().copied())?;
-        for s in components.iter().flat_map(|c| c.iter()) {
+        for s in components.iter().flat_map(|c| c.as_ref().iter()) {
             check_finite("sine", [s.amplitude, s.frequency_hz, s.phase])?;
             if s.frequency_hz < 0.0 {
                 return Err(invalid("sine.frequency_hz", s.frequency_hz, ">= 0"));
@@ -115,12 +123,17 @@ impl<'a> Multisine<'a> {
         }
         Ok(Self { offset, components })
     }
+
+    /// The sines of the hip and of the knee.
+    pub fn components(&self) -> [&[Sine]; 2] {
+        [self.components[0].as_ref(), self.components[1].as_ref()]
+    }
 }
 
-impl Trajectory for Multisine<'_> {
+impl<S: AsRef<[Sine]>> Trajectory for Multisine<S> {
     fn at(&self, t: f64) -> RefPoint {
         let mut p = RefPoint { q: self.offset, ..RefPoint::default() };
-        for (j, sines) in self.components.iter().enumerate() {
+        for (j, sines) in self.components().iter().enumerate() {
             for s in sines.iter() {
                 let w = 2.0 * core::f64::consts::PI * s.frequency_hz;
                 let (sin, cos) = libm::sincos(w * t + s.phase);
@@ -267,19 +280,19 @@ pub fn spline_second_derivatives(
 /// a = tᵢ₊₁ − t, b = t − tᵢ:
 /// S = Mᵢa³/(6h) + Mᵢ₊₁b³/(6h) + (yᵢ/h − Mᵢh/6)a + (yᵢ₊₁/h − Mᵢ₊₁h/6)b.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct CubicSpline<'a> {
-    t: &'a [f64],
-    y: [&'a [f64]; 2],
-    m: [&'a [f64]; 2],
+pub struct CubicSpline<S> {
+    t: S,
+    y: [S; 2],
+    m: [S; 2],
     end: SplineEnd,
 }
 
-impl<'a> CubicSpline<'a> {
+impl<S: AsRef<[f64]>> CubicSpline<S> {
     /// Checks the knots and that every slice has one finite value per knot.
-    pub fn new(t: &'a [f64], y: [&'a [f64]; 2], m: [&'a [f64]; 2], end: SplineEnd) -> Result<Self, ParamError> {
-        check_knots(t, end)?;
-        for s in y.iter().chain(m.iter()) {
-            if s.len() != t.len() {
+    pub fn new(t: S, y: [S; 2], m: [S; 2], end: SplineEnd) -> Result<Self, ParamError> {
+        check_knots(t.as_ref(), end)?;
+        for s in y.iter().chain(m.iter()).map(AsRef::as_ref) {
+            if s.len() != t.as_ref().len() {
                 return Err(invalid("y", s.len() as f64, "one value per knot"));
             }
             check_finite("y", s.iter().copied())?;
@@ -287,10 +300,20 @@ impl<'a> CubicSpline<'a> {
         Ok(Self { t, y, m, end })
     }
 
+    /// The knots t.
+    pub fn knots(&self) -> &[f64] {
+        self.t.as_ref()
+    }
+
+    /// The end conditions.
+    pub fn end(&self) -> SplineEnd {
+        self.end
+    }
+
     /// (S, S', S'') of joint j on interval i at t.
     fn eval(&self, j: usize, i: usize, t: f64) -> (f64, f64, f64) {
-        let (y, m) = (self.y[j], self.m[j]);
-        let (t0, t1) = (entry(self.t, i), entry(self.t, i + 1));
+        let (y, m) = (self.y[j].as_ref(), self.m[j].as_ref());
+        let (t0, t1) = (entry(self.knots(), i), entry(self.knots(), i + 1));
         let (y0, y1, m0, m1) = (entry(y, i), entry(y, i + 1), entry(m, i), entry(m, i + 1));
         let h = t1 - t0;
         let (a, b) = (t1 - t, t - t0);
@@ -309,11 +332,12 @@ fn entry(s: &[f64], k: usize) -> f64 {
     s.get(k).copied().unwrap_or(f64::NAN)
 }
 
-impl Trajectory for CubicSpline<'_> {
+impl<S: AsRef<[f64]>> Trajectory for CubicSpline<S> {
     fn at(&self, t: f64) -> RefPoint {
-        let n = self.t.len();
+        let knots = self.knots();
+        let n = knots.len();
         let last_knot = n.saturating_sub(1);
-        let (first, last) = (entry(self.t, 0), entry(self.t, last_knot));
+        let (first, last) = (entry(knots, 0), entry(knots, last_knot));
         let t = match self.end {
             SplineEnd::Periodic => {
                 let period = last - first;
@@ -324,7 +348,7 @@ impl Trajectory for CubicSpline<'_> {
             SplineEnd::Natural => t,
         };
         // The interval [t_i, t_i+1] holding t, i in 0..n − 1 (n ≥ 2 knots).
-        let i = self.t.partition_point(|&k| k <= t).min(last_knot).max(1) - 1;
+        let i = knots.partition_point(|&k| k <= t).min(last_knot).max(1) - 1;
         let mut p = RefPoint::default();
         for j in 0..2 {
             (p.q[j], p.dq[j], p.ddq[j]) = self.eval(j, i, t);
@@ -333,10 +357,10 @@ impl Trajectory for CubicSpline<'_> {
     }
 }
 
-impl CubicSpline<'_> {
+impl<S: AsRef<[f64]>> CubicSpline<S> {
     /// The knot value `k` held with zero derivatives (natural ends, outside the span).
     fn hold(&self, k: usize) -> RefPoint {
-        RefPoint { q: Vec2::new(entry(self.y[0], k), entry(self.y[1], k)), ..RefPoint::default() }
+        RefPoint { q: Vec2::new(entry(self.y[0].as_ref(), k), entry(self.y[1].as_ref(), k)), ..RefPoint::default() }
     }
 }
 
@@ -385,7 +409,7 @@ mod tests {
             Sine { amplitude: 0.2, frequency_hz: 1.0, phase: 0.0 },
             Sine { amplitude: 0.1, frequency_hz: 3.0, phase: 0.5 },
         ];
-        let Ok(traj) = Multisine::new(Vec2::new(0.3, 0.4), [&hip, &[]]) else { unreachable!() };
+        let Ok(traj) = Multisine::new(Vec2::new(0.3, 0.4), [&hip[..], &[]]) else { unreachable!() };
         let t = 0.37;
         let w = 2.0 * core::f64::consts::PI;
         let expected = 0.3 + 0.2 * libm::sin(w * t) + 0.1 * libm::sin(3.0 * w * t + 0.5);

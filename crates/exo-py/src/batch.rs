@@ -9,10 +9,9 @@ use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Duration;
 
-use exo_core::control::{JointController, RefPoint, StateEstimator, Trajectory};
-use exo_core::trajectory::{Constant, CubicSpline, MinJerkSteps, Multisine};
+use exo_core::control::{JointController, StateEstimator, Trajectory};
 use exo_core::types::{Mat4, Vec2, Vec4};
-use exo_core::{Exoskeleton, ParamError};
+use exo_core::Exoskeleton;
 use exo_sim::batch::{run_batch, BatchOptions, Job, JobOutcome, JobSummary};
 use exo_sim::SimConfig;
 use numpy::PyArray1;
@@ -26,36 +25,6 @@ use crate::filter::estimator_from_py;
 use crate::model::{PyExoParams, PyExoskeleton};
 use crate::pycontroller::PyPythonController;
 use crate::sim::{pair, same_dt, PyDisturbance, PyReference, RefData};
-
-/// A reference's core trajectory, borrowing the owned data of a [`RefData`].
-enum Borrowed<'a> {
-    Constant(Constant),
-    MinJerk(MinJerkSteps<'a>),
-    Multisine(Multisine<'a>),
-    Spline(CubicSpline<'a>),
-}
-
-impl Trajectory for Borrowed<'_> {
-    fn at(&self, t: f64) -> RefPoint {
-        match self {
-            Self::Constant(c) => c.at(t),
-            Self::MinJerk(c) => c.at(t),
-            Self::Multisine(c) => c.at(t),
-            Self::Spline(c) => c.at(t),
-        }
-    }
-}
-
-fn borrow(data: &RefData) -> Result<Borrowed<'_>, ParamError> {
-    Ok(match data {
-        RefData::Constant(q) => Borrowed::Constant(Constant(*q)),
-        RefData::MinJerk { q0, segments } => Borrowed::MinJerk(MinJerkSteps::new(*q0, segments)?),
-        RefData::Multisine { offset, sines } => Borrowed::Multisine(Multisine::new(*offset, [&sines[0], &sines[1]])?),
-        RefData::Spline { t, y, m, end } => {
-            Borrowed::Spline(CubicSpline::new(t, [&y[0], &y[1]], [&m[0], &m[1]], *end)?)
-        }
-    })
-}
 
 /// A job read from Python, its reference an index into the batch's distinct references.
 struct Prepared {
@@ -128,7 +97,7 @@ fn prepare(job: &Bound<'_, PyAny>, refs: &mut Vec<RefData>, seen: &mut HashMap<u
     };
     let x0: Vec4 = match optional(job, "x0")? {
         Some(x) => fixed(&x, "x0")?,
-        None => borrow(&refs[index]).map_err(parameter_error)?.at(0.0).state(),
+        None => refs[index].at(0.0).state(),
     };
     let noise = optional(job, "noise_std")?.map_or(Ok(Vec2::zeros()), |s| pair(&s, "noise_std"))?;
     let disturbance = match optional(job, "disturbance")? {
@@ -250,14 +219,13 @@ fn simulate_batch<'py>(
     for (i, job) in jobs.try_iter()?.enumerate() {
         prepared.push(prepare(&job?, &mut refs, &mut seen).map_err(|e| in_job(py, e, i))?);
     }
-    let borrowed = refs.iter().map(borrow).collect::<Result<Vec<_>, _>>().map_err(parameter_error)?;
     let jobs: Vec<Job<'_>> = prepared
         .into_iter()
         .map(|p| Job {
             plant: p.plant,
             controller: p.controller,
             estimator: p.estimator,
-            reference: &borrowed[p.reference] as &(dyn Trajectory + Sync),
+            reference: &refs[p.reference] as &(dyn Trajectory + Sync),
             config: p.config,
         })
         .collect();

@@ -85,34 +85,24 @@ pub(crate) fn joint_vector(obj: &Bound<'_, PyAny>, value: Option<f64>, what: &st
     }
 }
 
-/// The data of a reference, owned (the core trajectories borrow it).
+/// A reference: the core trajectory over its own data, validated once when built (evaluating
+/// it costs no check: O(1) per sample, O(log knots) for a spline).
 #[derive(Clone, Debug)]
 pub(crate) enum RefData {
-    Constant(Vec2),
-    MinJerk { q0: Vec2, segments: Vec<MinJerkSegment> },
-    Multisine { offset: Vec2, sines: [Vec<Sine>; 2] },
-    Spline { t: Vec<f64>, y: [Vec<f64>; 2], m: [Vec<f64>; 2], end: SplineEnd },
+    Constant(Constant),
+    MinJerk(MinJerkSteps<Vec<MinJerkSegment>>),
+    Multisine(Multisine<Vec<Sine>>),
+    Spline(CubicSpline<Vec<f64>>),
 }
 
-impl RefData {
-    /// Runs `f` on the borrowed core trajectory (validated again; cheap next to a run).
-    fn with<R>(&self, f: impl FnOnce(&dyn Trajectory) -> R) -> Result<R, ParamError> {
-        Ok(match self {
-            Self::Constant(q) => f(&Constant(*q)),
-            Self::MinJerk { q0, segments } => f(&MinJerkSteps::new(*q0, segments)?),
-            Self::Multisine { offset, sines } => f(&Multisine::new(*offset, [&sines[0], &sines[1]])?),
-            Self::Spline { t, y, m, end } => f(&CubicSpline::new(t, [&y[0], &y[1]], [&m[0], &m[1]], *end)?),
-        })
-    }
-}
-
-/// The data sampled as the core trajectory (the lifecycle's reference). The data were validated
-/// when the `Reference` was built, so the check cannot fail; if it did, the NaN reference would
-/// latch the safety layer's non-finite fault.
 impl Trajectory for RefData {
     fn at(&self, t: f64) -> RefPoint {
-        let nan = Vec2::repeat(f64::NAN);
-        self.with(|trajectory| trajectory.at(t)).unwrap_or(RefPoint { q: nan, dq: nan, ddq: nan })
+        match self {
+            Self::Constant(c) => c.at(t),
+            Self::MinJerk(c) => c.at(t),
+            Self::Multisine(c) => c.at(t),
+            Self::Spline(c) => c.at(t),
+        }
     }
 }
 
@@ -121,19 +111,12 @@ impl Trajectory for RefData {
 #[derive(Clone)]
 pub struct PyReference(pub(crate) RefData);
 
-impl PyReference {
-    fn checked(data: RefData, to_error: fn(ParamError) -> PyErr) -> PyResult<Self> {
-        data.with(|_| ()).map_err(to_error)?;
-        Ok(Self(data))
-    }
-}
-
 #[pymethods]
 impl PyReference {
     /// Hold the pose `q` (shape (2,), rad).
     #[staticmethod]
     fn constant(q: &Bound<'_, PyAny>) -> PyResult<Self> {
-        Ok(Self(RefData::Constant(fixed(q, "q")?)))
+        Ok(Self(RefData::Constant(Constant(fixed(q, "q")?))))
     }
 
     /// Minimum-jerk moves (q̇ = q̈ = 0 at both ends of each): from `q0` (2,), move k goes to
@@ -166,7 +149,8 @@ impl PyReference {
                 q_target: Vec2::new(targets[2 * i], targets[2 * i + 1]),
             })
             .collect();
-        Self::checked(RefData::MinJerk { q0: fixed(q0, "q0")?, segments }, parameter_error)
+        let steps = MinJerkSteps::new(fixed(q0, "q0")?, segments).map_err(parameter_error)?;
+        Ok(Self(RefData::MinJerk(steps)))
     }
 
     /// q_j = offset_j + a_j sin(2π f_j t + φ_j): `amplitude` [rad], `frequency_hz`, `phase`
@@ -183,7 +167,7 @@ impl PyReference {
         let phi = phase.map_or(Ok(Vec2::zeros()), |p| pair(p, "phase"))?;
         let offset = offset.map_or(Ok(Vec2::zeros()), |o| pair(o, "offset"))?;
         let sine = |j: usize| vec![Sine { amplitude: a[j], frequency_hz: f[j], phase: phi[j] }];
-        Self::checked(RefData::Multisine { offset, sines: [sine(0), sine(1)] }, parameter_error)
+        Ok(Self(RefData::Multisine(Multisine::new(offset, [sine(0), sine(1)]).map_err(parameter_error)?)))
     }
 
     /// q_j = offset_j + Σᵢ aᵢ sin(2π fᵢ t + φᵢ): `hip` and `knee` are arrays of shape (K, 3)
@@ -207,7 +191,7 @@ impl PyReference {
             }
         };
         let sines = [read(hip, "hip")?, read(knee, "knee")?];
-        Self::checked(RefData::Multisine { offset: pair(offset, "offset")?, sines }, parameter_error)
+        Ok(Self(RefData::Multisine(Multisine::new(pair(offset, "offset")?, sines).map_err(parameter_error)?)))
     }
 
     /// The C² cubic spline through samples `q` (N, 2) [rad] at times `t` (N,) [s], strictly
@@ -232,7 +216,7 @@ impl PyReference {
         for j in 0..2 {
             spline_second_derivatives(&t, &y[j], end, &mut m[j], &mut scratch).map_err(input_error)?;
         }
-        Self::checked(RefData::Spline { t, y, m, end }, input_error)
+        Ok(Self(RefData::Spline(CubicSpline::new(t, y, m, end).map_err(input_error)?)))
     }
 
     /// (q, q̇, q̈) at the times `t`: arrays of shape (N, 2) for t of shape (N,), (2,) for a
@@ -247,16 +231,12 @@ impl PyReference {
         let n = times.len();
         let (mut q, mut dq, mut ddq) =
             (Vec::with_capacity(2 * n), Vec::with_capacity(2 * n), Vec::with_capacity(2 * n));
-        self.0
-            .with(|traj| {
-                for &ti in &times {
-                    let p = traj.at(ti);
-                    q.extend_from_slice(p.q.as_slice());
-                    dq.extend_from_slice(p.dq.as_slice());
-                    ddq.extend_from_slice(p.ddq.as_slice());
-                }
-            })
-            .map_err(parameter_error)?;
+        for &ti in &times {
+            let p = self.0.at(ti);
+            q.extend_from_slice(p.q.as_slice());
+            dq.extend_from_slice(p.dq.as_slice());
+            ddq.extend_from_slice(p.ddq.as_slice());
+        }
         let out = |v: Vec<f64>| -> PyResult<Bound<'py, PyAny>> {
             if number.is_some() {
                 Ok(PyArray1::from_vec(py, v).into_any())
@@ -272,23 +252,23 @@ impl PyReference {
     fn kind(&self) -> &'static str {
         match &self.0 {
             RefData::Constant(_) => "constant",
-            RefData::MinJerk { .. } => "min_jerk",
-            RefData::Multisine { .. } => "multisine",
-            RefData::Spline { end: SplineEnd::Natural, .. } => "spline",
-            RefData::Spline { end: SplineEnd::Periodic, .. } => "periodic_spline",
+            RefData::MinJerk(_) => "min_jerk",
+            RefData::Multisine(_) => "multisine",
+            RefData::Spline(s) if s.end() == SplineEnd::Natural => "spline",
+            RefData::Spline(_) => "periodic_spline",
         }
     }
 
     fn __repr__(&self) -> String {
         match &self.0 {
-            RefData::Constant(q) => format!("Reference.constant({:?})", q.as_slice()),
-            RefData::MinJerk { segments, .. } => {
-                format!("Reference(min_jerk, {} moves)", segments.len())
+            RefData::Constant(c) => format!("Reference.constant({:?})", c.0.as_slice()),
+            RefData::MinJerk(steps) => format!("Reference(min_jerk, {} moves)", steps.segments().len()),
+            RefData::Multisine(sines) => {
+                let [hip, knee] = sines.components();
+                format!("Reference(multisine, {} + {} sines)", hip.len(), knee.len())
             }
-            RefData::Multisine { sines, .. } => {
-                format!("Reference(multisine, {} + {} sines)", sines[0].len(), sines[1].len())
-            }
-            RefData::Spline { t, .. } => {
+            RefData::Spline(spline) => {
+                let t = spline.knots();
                 format!("Reference({}, {} knots on [{}, {}] s)", self.kind(), t.len(), t[0], t[t.len() - 1])
             }
         }
@@ -462,7 +442,7 @@ fn simulate<'py>(
     let data = reference.0.clone();
     let x0: Vec4 = match x0 {
         Some(x) => fixed(x, "x0")?,
-        None => data.with(|traj| traj.at(0.0).state()).map_err(parameter_error)?,
+        None => data.at(0.0).state(),
     };
     let noise = noise_std.map_or(Ok(Vec2::zeros()), |s| pair(s, "noise_std"))?;
     let config = SimConfig {
@@ -479,11 +459,8 @@ fn simulate<'py>(
     };
     let model = plant.0;
     let result = py.detach(move || {
-        data.with(|traj| {
-            let estimator = estimator.as_deref_mut().map(|e| e as &mut dyn exo_core::control::StateEstimator);
-            exo_sim::run(&model, controller.as_mut(), estimator, traj, &config)
-        })
-        .and_then(|r| r)
+        let estimator = estimator.as_deref_mut().map(|e| e as &mut dyn exo_core::control::StateEstimator);
+        exo_sim::run(&model, controller.as_mut(), estimator, &data, &config)
     });
     crate::pycontroller::raise_pending(python_errors.as_ref())?;
     columns(py, result.map_err(parameter_error)?)

@@ -22,6 +22,9 @@ static HIP: [Sine; 2] =
 static KNEE: [Sine; 2] =
     [Sine { amplitude: 0.45, frequency_hz: 0.9, phase: -1.2 }, Sine { amplitude: 0.15, frequency_hz: 1.8, phase: 0.3 }];
 
+/// The reference of the loop: [`HIP`] and [`KNEE`].
+type Gait = Multisine<&'static [Sine; 2]>;
+
 /// The report of one loop run.
 #[derive(Clone, Debug, Serialize)]
 pub struct ExoLoopReport {
@@ -49,12 +52,12 @@ pub fn default_settings(rate_hz: f64) -> LifecycleSettings {
 }
 
 /// The control task against the simulated plant, with its bookkeeping.
-struct ControlTask<'a> {
+struct ControlTask {
     model: Exoskeleton,
-    reference: Multisine<'a>,
-    controller: ExoController<Multisine<'a>>,
+    reference: Gait,
+    controller: ExoController<Gait>,
     /// The copy the dry run of [`PeriodicTask::prepare`] updates (when `prewarm`).
-    scratch: ExoController<Multisine<'a>>,
+    scratch: ExoController<Gait>,
     prewarm: bool,
     dt: f64,
     /// The plant state; its angles are the next measurement.
@@ -66,7 +69,7 @@ struct ControlTask<'a> {
     squared: [f64; 2],
 }
 
-impl PeriodicTask for ControlTask<'_> {
+impl PeriodicTask for ControlTask {
     /// The dry run: the same update on a copy of the controller with the last measurement (the
     /// next one is not available before the deadline), its command discarded.
     fn prepare(&mut self, k: usize) {
