@@ -83,13 +83,21 @@ fn benches(c: &mut Criterion) {
         .expect("configure");
         tick.activate(&gait.at(0.0).state()).expect("activate");
         let mut command = EffortCommand::default();
+        // The measurements (the leg on its reference) are sampled before timing: a tick starts
+        // from encoder readings, and the reference's own sines would add ≈ 0.1 µs. The table
+        // repeats after 10 s, where t jumps back once (a single warm start off its track).
+        let measurements: Vec<JointMeasurement> = (0..10_000)
+            .map(|k| {
+                let q = gait.at(k as f64 * DT).q;
+                JointMeasurement { hip_position: q[0], knee_position: q[1] }
+            })
+            .collect();
         let mut k = 0usize;
         c.bench_function(name, |b| {
             b.iter(|| {
-                let t = k as f64 * DT;
+                let i = k % measurements.len();
                 k += 1;
-                let q = gait.at(t).q;
-                tick.update(t, DT, &JointMeasurement { hip_position: q[0], knee_position: q[1] }, &mut command)
+                tick.update(i as f64 * DT, DT, &measurements[i], &mut command)
             })
         });
     }
