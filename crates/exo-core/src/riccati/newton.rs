@@ -284,8 +284,7 @@ pub(crate) fn residual_accurate<const LD: usize>(
     norm
 }
 
-/// Error-free transformations for the double-double residual (no FMA on the baseline target:
-/// Dekker's splitting).
+/// Error-free transformations for the double-double residual.
 mod dd {
     /// a + b = s + e exactly (Knuth's TwoSum).
     #[inline(always)]
@@ -295,36 +294,76 @@ mod dd {
         (s, (a - (s - bb)) + (b - bb))
     }
 
-    /// Dekker's split a = hi + lo with 26-bit halves.
-    #[inline(always)]
-    pub(super) fn split(a: f64) -> (f64, f64) {
-        let c = 134_217_729.0 * a;
-        let hi = c - (c - a);
-        (hi, a - hi)
+    /// An exact product a·b = p + e, its factors prepared once per factor (`Half`).
+    pub(super) trait ExactProduct {
+        type Half: Copy;
+        const ZERO: Self::Half;
+        fn prepare(a: f64) -> Self::Half;
+        fn two_prod(a: f64, ha: Self::Half, b: f64, hb: Self::Half) -> (f64, f64);
     }
 
-    /// a·b = p + e exactly, the factors given pre-split.
-    #[inline(always)]
-    pub(super) fn two_prod(a: f64, (ah, al): (f64, f64), b: f64, (bh, bl): (f64, f64)) -> (f64, f64) {
-        let p = a * b;
-        (p, ((ah * bh - p) + ah * bl + al * bh) + al * bl)
+    /// Dekker's product: each factor split into 26-bit halves, four partial products (the
+    /// baseline x86-64 target has no fused multiply-add).
+    pub(super) struct Dekker;
+
+    impl ExactProduct for Dekker {
+        type Half = (f64, f64);
+        const ZERO: (f64, f64) = (0.0, 0.0);
+
+        #[inline(always)]
+        fn prepare(a: f64) -> (f64, f64) {
+            let c = 134_217_729.0 * a;
+            let hi = c - (c - a);
+            (hi, a - hi)
+        }
+
+        #[inline(always)]
+        fn two_prod(a: f64, (ah, al): (f64, f64), b: f64, (bh, bl): (f64, f64)) -> (f64, f64) {
+            let p = a * b;
+            (p, ((ah * bh - p) + ah * bl + al * bh) + al * bl)
+        }
+    }
+
+    /// The product's error as one fused multiply-add, fma(a, b, −p) = a·b − p exactly: the
+    /// same (p, e) as Dekker's, bit for bit, in two instructions instead of seventeen. Only
+    /// inside functions compiled with the `fma` target feature (see `residual_norm_accurate`).
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    pub(super) struct Fused;
+
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    impl ExactProduct for Fused {
+        type Half = ();
+        const ZERO: () = ();
+
+        #[inline(always)]
+        fn prepare(_: f64) {}
+
+        #[inline(always)]
+        fn two_prod(a: f64, (): (), b: f64, (): ()) -> (f64, f64) {
+            let p = a * b;
+            (p, a.mul_add(b, -p))
+        }
     }
 }
 
-/// Dekker's splits of an LD×LD matrix, stored by columns like the views (`hi[j][i]`).
-struct Split<const LD: usize> {
-    hi: [[f64; LD]; LD],
-    lo: [[f64; LD]; LD],
+use dd::ExactProduct;
+
+/// An LD×LD matrix stored by columns like the views (`value[j][i]`), with its factors
+/// prepared for exact products.
+struct Prepared<E: ExactProduct, const LD: usize> {
+    value: [[f64; LD]; LD],
+    half: [[E::Half; LD]; LD],
 }
 
-impl<const LD: usize> Split<LD> {
-    /// The splits of the matrix with entries `m(i, j)`.
+impl<E: ExactProduct, const LD: usize> Prepared<E, LD> {
+    /// The matrix with entries `m(i, j)`.
     #[inline(always)]
     fn of(m: impl Fn(usize, usize) -> f64) -> Self {
-        let mut out = Self { hi: [[0.0; LD]; LD], lo: [[0.0; LD]; LD] };
+        let mut out = Self { value: [[0.0; LD]; LD], half: [[E::ZERO; LD]; LD] };
         for j in 0..LD {
             for i in 0..LD {
-                (out.hi[j][i], out.lo[j][i]) = dd::split(m(i, j));
+                out.value[j][i] = m(i, j);
+                out.half[j][i] = E::prepare(out.value[j][i]);
             }
         }
         out
@@ -339,11 +378,12 @@ struct Column<const LD: usize> {
 }
 
 impl<const LD: usize> Column<LD> {
-    /// acc_i += x_i·b for the column x (values and splits) and the scalar b (value and split).
+    /// acc += column k of `x` times the scalar entry (k, j) of `b`.
     #[inline(always)]
-    fn add_scaled(&mut self, x: &[f64; LD], xh: &[f64; LD], xl: &[f64; LD], b: f64, (bh, bl): (f64, f64)) {
+    fn add_scaled<E: ExactProduct>(&mut self, x: &Prepared<E, LD>, k: usize, b: &Prepared<E, LD>, j: usize) {
+        let (bv, bh) = (b.value[j][k], b.half[j][k]);
         for i in 0..LD {
-            let (p, e) = dd::two_prod(x[i], (xh[i], xl[i]), b, (bh, bl));
+            let (p, e) = E::two_prod(x.value[k][i], x.half[k][i], bv, bh);
             let (s, f) = dd::two_sum(self.hi[i], p);
             self.hi[i] = s;
             self.lo[i] += f + e;
@@ -356,9 +396,10 @@ impl<const LD: usize> Column<LD> {
 /// evaluation is mostly rounding noise (ε·|P||S||P| can dwarf the true residual); Newton's
 /// refinement step needs the true one. `w_hi`, `w_lo` are scratch (on return the
 /// double-double S P). As [`residual_norm`], in the form R = MᵀP + PM + Q with
-/// M = A − ½SP (exact for symmetric S, P): two double-double products, W = SP and X = PM.
-/// Each factor is split once (Dekker), not once per product; every product is a column
-/// times a scalar, column by column, so that the lanes are independent.
+/// M = A − ½SP (exact for symmetric S, P): two double-double products, W = SP and X = PM,
+/// every product a column times a scalar, column by column, so that the lanes are
+/// independent. The exact products use a fused multiply-add where the CPU has one (detected
+/// at run time with `std`; the same bits either way), Dekker's splitting otherwise.
 pub(crate) fn residual_norm_accurate<const LD: usize>(
     eq: &Equation<'_, LD>,
     p: MatRef<'_, LD>,
@@ -366,16 +407,43 @@ pub(crate) fn residual_norm_accurate<const LD: usize>(
     w_hi: &mut MatMut<'_, LD>,
     w_lo: &mut MatMut<'_, LD>,
 ) -> f64 {
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    if std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU supports FMA (just checked), the only target feature the callee adds.
+        return unsafe { residual_fused(eq, p, r, w_hi, w_lo) };
+    }
+    residual_dd::<dd::Dekker, LD>(eq, p, r, w_hi, w_lo)
+}
+
+/// [`residual_dd`] with fused multiply-adds.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[target_feature(enable = "fma")]
+fn residual_fused<const LD: usize>(
+    eq: &Equation<'_, LD>,
+    p: MatRef<'_, LD>,
+    r: &mut MatMut<'_, LD>,
+    w_hi: &mut MatMut<'_, LD>,
+    w_lo: &mut MatMut<'_, LD>,
+) -> f64 {
+    residual_dd::<dd::Fused, LD>(eq, p, r, w_hi, w_lo)
+}
+
+/// [`residual_norm_accurate`] with the exact products of `E`.
+#[inline(always)]
+fn residual_dd<E: ExactProduct, const LD: usize>(
+    eq: &Equation<'_, LD>,
+    p: MatRef<'_, LD>,
+    r: &mut MatMut<'_, LD>,
+    w_hi: &mut MatMut<'_, LD>,
+    w_lo: &mut MatMut<'_, LD>,
+) -> f64 {
     let n = LD;
-    let columns =
-        |m: MatRef<'_, LD>| -> [[f64; LD]; LD] { core::array::from_fn(|j| core::array::from_fn(|i| m[(i, j)])) };
-    let (pc, sc) = (columns(p), columns(eq.s));
-    let (sp, ss_) = (Split::<LD>::of(|i, j| pc[j][i]), Split::<LD>::of(|i, j| sc[j][i]));
+    let (pp, sp) = (Prepared::<E, LD>::of(|i, j| p[(i, j)]), Prepared::<E, LD>::of(|i, j| eq.s[(i, j)]));
     // W = S P in double-double: W[:, j] = Σ_k S[:, k] P_kj.
     for j in 0..n {
         let mut acc = Column::<LD> { hi: [0.0; LD], lo: [0.0; LD] };
         for k in 0..n {
-            acc.add_scaled(&sc[k], &ss_.hi[k], &ss_.lo[k], pc[j][k], (sp.hi[j][k], sp.lo[j][k]));
+            acc.add_scaled(&sp, k, &pp, j);
         }
         for i in 0..n {
             let (hi, lo) = dd::two_sum(acc.hi[i], acc.lo[i]);
@@ -384,8 +452,8 @@ pub(crate) fn residual_norm_accurate<const LD: usize>(
         }
     }
     // M = A − ½W in double-double (halving is exact).
-    let mut m_hi = [[0.0f64; LD]; LD];
     let mut m_lo = [[0.0f64; LD]; LD];
+    let mut m_hi = [[0.0f64; LD]; LD];
     for j in 0..n {
         for i in 0..n {
             let (hi, lo) = dd::two_sum(eq.a[(i, j)], -0.5 * w_hi[(i, j)]);
@@ -393,16 +461,15 @@ pub(crate) fn residual_norm_accurate<const LD: usize>(
             m_lo[j][i] = lo - 0.5 * w_lo[(i, j)];
         }
     }
-    let sm = Split::<LD>::of(|i, j| m_hi[j][i]);
+    let pm = Prepared::<E, LD>::of(|i, j| m_hi[j][i]);
     // X = P M: X[:, j] = Σ_k P[:, k] M_kj, M = M_hi + M_lo.
     let mut x_hi = [[0.0f64; LD]; LD];
     let mut x_lo = [[0.0f64; LD]; LD];
     for j in 0..n {
         let mut acc = Column::<LD> { hi: [0.0; LD], lo: [0.0; LD] };
-        for k in 0..n {
-            acc.add_scaled(&pc[k], &sp.hi[k], &sp.lo[k], m_hi[j][k], (sm.hi[j][k], sm.lo[j][k]));
-            let w = m_lo[j][k];
-            for (lo, x) in acc.lo.iter_mut().zip(&pc[k]) {
+        for (k, &w) in m_lo[j].iter().enumerate() {
+            acc.add_scaled(&pp, k, &pm, j);
+            for (lo, x) in acc.lo.iter_mut().zip(&pp.value[k]) {
                 *lo += x * w;
             }
         }
@@ -419,4 +486,122 @@ pub(crate) fn residual_norm_accurate<const LD: usize>(
         }
     }
     dense::frobenius(n, n, r.rb())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Scale of the fixed-point integers below: values are k·2^−60.
+    const FRAC: i32 = 60;
+
+    /// Dyadic entries k·2^−20 in (−range, range), symmetric when asked, stored by columns;
+    /// deterministic.
+    fn dyadic(seed: &mut u64, range: f64, symmetric: bool) -> [[f64; 4]; 4] {
+        let span = (range * 1048576.0) as i64;
+        let mut m: [[f64; 4]; 4] = core::array::from_fn(|_| {
+            core::array::from_fn(|_| {
+                *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((*seed >> 33) as i64 % (2 * span) - span) as f64 / 1048576.0
+            })
+        });
+        if symmetric {
+            m = core::array::from_fn(|j| core::array::from_fn(|i| if i < j { m[i][j] } else { m[j][i] }));
+        }
+        m
+    }
+
+    /// The value as an integer multiple of 2^−60 (exact for the dyadic data here).
+    fn fixed(v: f64) -> i128 {
+        let scaled = v * libm::exp2(f64::from(FRAC));
+        assert_eq!(scaled, libm::trunc(scaled), "{v} is not a multiple of 2^-60");
+        scaled as i128
+    }
+
+    /// AᵀP + PA − PSP exactly, in units of 2^−60 (entries of 20 fractional bits: products of
+    /// three have 60).
+    fn exact_terms(a: &[[f64; 4]; 4], s: &[[f64; 4]; 4], p: &[[f64; 4]; 4]) -> [[i128; 4]; 4] {
+        let int = |m: &[[f64; 4]; 4]| -> [[i128; 4]; 4] {
+            core::array::from_fn(|j| core::array::from_fn(|i| (m[j][i] * 1048576.0) as i128))
+        };
+        let (a, s, p) = (int(a), int(s), int(p));
+        let mut out = [[0i128; 4]; 4];
+        for j in 0..4 {
+            for i in 0..4 {
+                let mut linear = 0i128; // (AᵀP + PA)_ij at 2^−40
+                let mut quadratic = 0i128; // (PSP)_ij at 2^−60
+                for k in 0..4 {
+                    linear += a[i][k] * p[j][k] + p[k][i] * a[j][k];
+                    for l in 0..4 {
+                        quadratic += p[k][i] * s[l][k] * p[j][l];
+                    }
+                }
+                out[j][i] = (linear << 20) - quadratic;
+            }
+        }
+        out
+    }
+
+    /// With Q the double nearest to −(AᵀP + PA − PSP), the true residual is Q's rounding
+    /// error alone (≈ 1e-14 of the terms, which reach ≈ 100), far below the plain evaluation's
+    /// rounding level. The double-double residual recovers it entry by entry to a few ulps of
+    /// the residual itself, whichever exact product the CPU allows.
+    #[test]
+    fn accurate_residual_is_exact_at_the_rounding_level_of_q() {
+        let mut seed = 7;
+        let (mut worst, mut plain_worst) = (0.0f64, 0.0f64);
+        for _ in 0..200 {
+            let (a, s, p) = (dyadic(&mut seed, 1.0, false), dyadic(&mut seed, 2.0, true), dyadic(&mut seed, 4.0, true));
+            let terms = exact_terms(&a, &s, &p);
+            let q: [[f64; 4]; 4] = core::array::from_fn(|j| {
+                core::array::from_fn(|i| -(terms[j][i] as f64) * libm::exp2(-f64::from(FRAC)))
+            });
+            let eq = Equation::new(MatRef::new(&a), MatRef::new(&s), MatRef::new(&q));
+            let (mut r, mut w_hi, mut w_lo) = ([[0.0; 4]; 4], [[0.0; 4]; 4], [[0.0; 4]; 4]);
+            residual_norm_accurate(
+                &eq,
+                MatRef::new(&p),
+                &mut MatMut::new(&mut r),
+                &mut MatMut::new(&mut w_hi),
+                &mut MatMut::new(&mut w_lo),
+            );
+            let (mut dekker, mut d_hi, mut d_lo) = ([[0.0; 4]; 4], [[0.0; 4]; 4], [[0.0; 4]; 4]);
+            residual_dd::<dd::Dekker, 4>(
+                &eq,
+                MatRef::new(&p),
+                &mut MatMut::new(&mut dekker),
+                &mut MatMut::new(&mut d_hi),
+                &mut MatMut::new(&mut d_lo),
+            );
+            let (mut sp, mut ac, mut plain) = ([[0.0; 4]; 4], [[0.0; 4]; 4], [[0.0; 4]; 4]);
+            let mut plain_work =
+                ResidualWork { sp: MatMut::new(&mut sp), ac: MatMut::new(&mut ac), r: MatMut::new(&mut plain) };
+            residual_norm(&eq, MatRef::new(&p), &mut plain_work);
+            let exact_at = |i: usize, j: usize| (terms[j][i] + fixed(q[j][i])) as f64 * libm::exp2(-f64::from(FRAC));
+            let largest = (0..16).map(|k| exact_at(k % 4, k / 4).abs()).fold(0.0, f64::max);
+            for j in 0..4 {
+                for i in 0..4 {
+                    let exact = exact_at(i, j);
+                    let error = (r[j][i] - exact).abs();
+                    assert!(
+                        error <= 8.0 * f64::EPSILON * exact.abs() + 1e-28,
+                        "R[{i},{j}] = {:e}, exact {exact:e}",
+                        r[j][i]
+                    );
+                    worst = worst.max(error / exact.abs().max(1e-300));
+                    plain_worst = plain_worst.max((plain[j][i] - exact).abs() / largest);
+                    // The fused and the split products are both exact: the same bits.
+                    assert_eq!(r[j][i].to_bits(), dekker[j][i].to_bits());
+                    assert_eq!(
+                        (w_hi[j][i].to_bits(), w_lo[j][i].to_bits()),
+                        (d_hi[j][i].to_bits(), d_lo[j][i].to_bits())
+                    );
+                }
+            }
+        }
+        assert!(worst <= 8.0 * f64::EPSILON, "worst relative error {worst:e}");
+        // The plain evaluation's rounding swamps this residual (errors of the order of its
+        // largest entry): the test needs the exact one.
+        assert!(plain_worst > 0.1, "plain residual's worst relative error {plain_worst:e}");
+    }
 }
