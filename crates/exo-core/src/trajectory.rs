@@ -1,10 +1,10 @@
-//! Reference trajectories over any storage of their data — borrowed slices on the real-time
-//! path (no allocation), owned vectors in a host such as the Python bindings, validated once
-//! when built: constant poses, minimum-jerk setpoint sequences, multisines per joint, and C²
-//! cubic splines (natural or periodic) whose coefficients are computed into caller-provided
-//! slices. q̇ and q̈ are analytic; every value
-//! is finite for finite t, held constant outside the span (or wrapped when periodic); a NaN t
-//! gives the initial pose for steps and natural splines.
+//! Reference trajectories: constant poses, minimum-jerk setpoint sequences, multisines per
+//! joint, and C² cubic splines (natural or periodic) whose coefficients are computed into
+//! caller-provided slices. Each is generic over the storage of its data — borrowed slices on
+//! the real-time path (no allocation), owned vectors in a host such as the Python bindings —
+//! and validated once, when built. q̇ and q̈ are analytic; every value is finite for finite t,
+//! held constant outside the span (or wrapped when periodic); a NaN t gives the initial pose
+//! for steps and natural splines.
 
 use crate::control::{RefPoint, Trajectory};
 use crate::params::ParamError;
