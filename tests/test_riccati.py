@@ -531,6 +531,25 @@ def test_weights_far_below_a_unit_A_keep_their_solution():
         assert rel(P / e, P_ref / e) <= 1e-12, e
 
 
+def test_unbalanced_weights_are_solved_in_the_balanced_frame():
+    # Q ≈ 2^e and B R⁻¹ Bᵀ ≈ 2^−e: the Hamiltonian's norm exceeds its eigenvalues by ≈ 2^e.
+    # Beyond 2^±32 ours is solved in the exactly balanced frame — here the e = 0 problem
+    # itself, so P = 2^e P₀ to the bit (e = 40 used to be refused as "near the imaginary
+    # axis"). SciPy, which balances the pencil but not S against Q, drifts from P₀: 1.5e-13
+    # at e = 20, 3.9e-10 at e = 40, 2e-7 at e = 60, and refuses e = 100.
+    A, B = EXO.jacobians(np.array([0.2, 1.0, 0.5, -1.0]), np.array([3.0, 1.0]))
+    Q = np.diag([100.0, 1.0, 100.0, 1.0])
+    P0 = exohinf.care(A, B, Q, np.eye(2))
+    assert rel(P0, sl.solve_continuous_are(A, B, Q, np.eye(2))) <= 1e-13
+    for e in [40, 60, 100, 200, -60]:
+        k = 2.0**e
+        P = exohinf.care(A, B, Q * k, np.eye(2) * k)
+        assert np.array_equal(P, P0 * k), (e, rel(P / k, P0))
+    P = exohinf.care(A, B, Q * 2.0**20, np.eye(2) * 2.0**20)  # left in its own frame
+    assert rel(P / 2.0**20, P0) <= 1e-12
+    assert rel(P, sl.solve_continuous_are(A, B, Q * 2.0**20, np.eye(2) * 2.0**20)) <= 1e-12
+
+
 def test_a_solution_float64_cannot_hold_is_a_typed_error():
     # −2ap + q = 0 (B = 0): p = q/(2|a|).
     assert exohinf.care([[-(2.0**-100)]], [[0.0]], [[2.0**900]], [[1.0]])[0, 0] == 2.0**999

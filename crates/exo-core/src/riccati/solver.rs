@@ -62,10 +62,10 @@ pub(crate) fn solve<const NS: usize, const MS: usize>(
         return Err(RiccatiError::NonFiniteInput);
     }
     let largest = [dense::max_abs(n, n, inputs.a), dense::max_abs(n, n, inputs.s), dense::max_abs(n, n, inputs.q)];
-    if largest.iter().all(|&v| v == 0.0 || (SAFE_MIN..=SAFE_MAX).contains(&v)) {
+    let (ka, kb) = equation_scaling(largest);
+    if largest.iter().all(|&v| v == 0.0 || (SAFE_MIN..=SAFE_MAX).contains(&v)) && kb.abs() <= MAX_IMBALANCE {
         return solve_in_range(inputs, p, work, settings);
     }
-    let (ka, kb) = equation_scaling(largest);
     // (A, S, Q) → (2^ka A, 2^(ka−kb) S, 2^(ka+kb) Q) multiplies the residual by 2^(ka+kb) and
     // the solution by 2^kb, exactly: P̃ = 2^kb P solves the scaled equation, whose closed loop is
     // 2^ka (A − SP).
@@ -107,12 +107,20 @@ pub(crate) fn solve<const NS: usize, const MS: usize>(
 
 /// Data are left alone while the largest entry of each of A, S and Q is zero or within
 /// [2^−256, 2^256]: products and sums of squares of a few of them stay far from underflow
-/// and overflow.
+/// and overflow ...
 const SAFE_MIN: f64 = pow2(-256);
 const SAFE_MAX: f64 = pow2(256);
+/// ... and while S and Q are balanced to within ≈ 2^±32 (|kb| ≤ 16 in [`equation_scaling`]).
+/// Beyond, the Hamiltonian's norm is set by the larger of S and Q and exceeds the size of its
+/// eigenvalues by ≈ 2^|kb|: its Schur form loses those bits, and the imaginary-axis test,
+/// relative to ‖H‖, refuses well-posed equations (A = −I, S = 2^−40 I, Q = 2^40 I was "near
+/// the imaginary axis", its eigenvalues ±√2 against a tolerance of 2.2). A milder imbalance is
+/// left alone: the largest entries are a blunt measure of balance, and on one of the badly
+/// scaled test problems (kb = 10, tests/test_riccati.py) the scaled frame cost three digits.
+const MAX_IMBALANCE: i32 = 16;
 
 /// The exponents (ka, kb) of the exact scaling that [`solve`] applies to data outside the
-/// safe range, from the largest entries of A, S and Q (standing for their norms): the
+/// safe range or out of balance, from the largest entries of A, S and Q (standing for their norms): the
 /// Hamiltonian [[A, −S], [−Q, −Aᵀ]] is brought to unit size — kb balances S against Q
 /// (‖S‖/2^kb ≈ 2^kb‖Q‖), ka brings the larger of ‖A‖ and √(‖S‖‖Q‖) to ≈ 1; with S or Q zero,
 /// kb brings the other one to ≈ 1 instead.
@@ -131,7 +139,7 @@ fn equation_scaling(largest: [f64; 3]) -> (i32, i32) {
     }
 }
 
-/// [`solve`] for data inside the safe range.
+/// [`solve`] for data inside the safe range and in balance.
 fn solve_in_range<const NS: usize, const MS: usize>(
     inputs: &Inputs<'_, NS>,
     p: &mut MatMut<'_, NS>,

@@ -621,3 +621,20 @@ fn random_lqr_and_hinf_problems_have_small_residuals() {
     }
     assert!(solved > 300, "only {solved} of 400 solved");
 }
+
+#[test]
+fn unbalanced_weights_are_solved_in_a_balanced_frame() {
+    // A = −I, S = 2^−e I, Q = 2^e I: −2p + 2^e − 2^−e p² = 0, p = (√2 − 1)·2^e, closed loop
+    // −√2. Unbalanced, the Hamiltonian's norm (≈ 2^e) dwarfs its eigenvalues ±√2: solved
+    // as it stands, e = 40 was refused as "near the imaginary axis".
+    let one = Mat4::identity();
+    for e in [0, 16, 32, 33, 40, 100, 200, 255, -40, -200] {
+        let k = 2f64.powi(e);
+        let solved = ok(solve(&(-one), &(one / k), &(one * k), &RiccatiSettings::default()));
+        let exact = (core::f64::consts::SQRT_2 - 1.0) * k;
+        assert!((solved.p - one * exact).norm() <= 1e-15 * exact, "e = {e}: {}", solved.p);
+        let r = solved.report;
+        assert!((r.max_real_closed_loop + core::f64::consts::SQRT_2).abs() <= 1e-14, "e = {e}: {r:?}");
+        assert!(r.residual <= 1e-15, "e = {e}: {r:?}");
+    }
+}
