@@ -5,7 +5,9 @@
 #
 # SECONDS: run time (default 60, the CI run; the documented long run is `scripts/fuzz.sh 3600`).
 # The target is built with libFuzzer's coverage instrumentation on stable Rust — the flags
-# `cargo fuzz` passes, less its nightly-only AddressSanitizer (exo-core has no unsafe code) —
+# `cargo fuzz` passes, less its nightly-only AddressSanitizer (exo-core's only unsafe code: the
+# SSE2 square root's register-only intrinsics, and the call into the FMA-compiled residual after
+# the CPU check) —
 # so neither nightly nor cargo-fuzz is needed. The regression inputs in fuzz/regressions are
 # replayed first; the corpus grows in fuzz/corpus/riccati, a failing input lands in
 # fuzz/artifacts/riccati (and the script fails).
