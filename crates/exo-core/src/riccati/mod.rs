@@ -36,7 +36,14 @@
 //!   iteration, or Routh–Hurwitz with `spectra` off) and P is positive definite. Otherwise the
 //!   cold path runs ([`SolvePath::WarmFallbackToSchur`]). For indefinite S Newton's method is not
 //!   monotone, can converge to a non-stabilizing solution, and in double precision can stagnate
-//!   away from the solution on ill-conditioned data: hence the checks.
+//!   away from the solution on ill-conditioned data: hence the checks. (The double-double
+//!   residual takes its exact products from a fused multiply-add where the CPU has one,
+//!   detected at run time with the `std` feature, from Dekker's splitting otherwise: the same
+//!   bits.)
+//! - **Scaling.** Data with an entry outside 2^±256, or whose S and Q are out of balance by
+//!   more than ≈ 2^±32, are solved in the exactly scaled frame (A, S, Q) →
+//!   (2^ka A, 2^(ka−kb) S, 2^(ka+kb) Q), P → 2^kb P (powers of two: no rounding), which brings
+//!   the Hamiltonian to unit size, and the answer is scaled back; other data are untouched.
 //!
 //! # The report
 //!
