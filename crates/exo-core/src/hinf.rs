@@ -55,7 +55,7 @@ pub struct HinfSettings {
     pub rho: f64,
     /// Disturbance input matrix L. Default I4 (the paper's choice).
     pub l: Mat4,
-    /// Sample period [s] > 0. Default 1 ms.
+    /// Sample period \[s\] > 0. Default 1 ms.
     pub dt: f64,
     pub mode: Mode,
     /// Per-joint torque limits [N·m] > 0 (∞ for none). Default none.

@@ -18,12 +18,12 @@ use crate::types::{Mat4, Vec2, Vec4};
 
 /// State interfaces read every update, in the order of [`JointMeasurement`].
 pub const STATE_INTERFACES: [&str; 2] = ["hip/position", "knee/position"];
-/// State interfaces the controller exports (estimated), in the order of [`Estimate`].
+/// State interfaces the controller exports (estimated), in the order of [`EffortCommand::estimate`].
 pub const ESTIMATED_INTERFACES: [&str; 4] = ["hip/position", "hip/velocity", "knee/position", "knee/velocity"];
 /// Command interfaces written every update, in the order of [`EffortCommand`].
 pub const COMMAND_INTERFACES: [&str; 2] = ["hip/effort", "knee/effort"];
 
-/// The `hip/position` and `knee/position` state interfaces [rad] (θ1, θ2). A measurement with
+/// The `hip/position` and `knee/position` state interfaces \[rad\] (θ1, θ2). A measurement with
 /// a non-finite position is *missing*: the filter predicts through it (time update only) and the
 /// safety layer's watchdog counts it.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
@@ -54,7 +54,7 @@ pub struct EffortCommand {
 /// Everything `configure` needs.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LifecycleSettings {
-    /// Update rate [Hz]; the controller's and the filter's sample period is its inverse.
+    /// Update rate \[Hz\]; the controller's and the filter's sample period is its inverse.
     pub update_rate_hz: f64,
     /// The H∞ controller (its `dt` is overwritten by 1 / `update_rate_hz`).
     pub controller: HinfSettings,
@@ -187,7 +187,7 @@ impl<T: Trajectory> ExoController<T> {
         &self.model
     }
 
-    /// Configured update rate [Hz] (0 before `configure`).
+    /// Configured update rate \[Hz\] (0 before `configure`).
     pub fn update_rate_hz(&self) -> f64 {
         if self.period > 0.0 {
             1.0 / self.period
@@ -249,7 +249,7 @@ impl<T: Trajectory> ExoController<T> {
         }
     }
 
-    /// The real-time update at time `t` [s] over the period `dt` [s]: filter the measured
+    /// The real-time update at time `t` \[s\] over the period `dt` \[s\]: filter the measured
     /// angles, sample the reference, compute and write the efforts through the safety layer.
     /// A missing measurement ([`JointMeasurement::MISSING`], any non-finite position) is
     /// predicted through; past the safety layer's `watchdog_samples` in a row its watchdog

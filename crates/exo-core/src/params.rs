@@ -56,7 +56,7 @@ pub mod winter {
     pub const SHANK_LENGTH: f64 = 0.246;
 }
 
-/// Exoskeleton link masses of the default device [kg]: aluminium links modelled as uniform
+/// Exoskeleton link masses of the default device \[kg\]: aluminium links modelled as uniform
 /// rods along the segments, motors at the hip and knee not counted (they sit on the joint axes
 /// of the proximal link and add no moment arm about their own joint).
 pub const DEFAULT_EXO_THIGH_MASS: f64 = 1.5;
@@ -106,7 +106,7 @@ impl ExoParams {
         Ok(())
     }
 
-    /// A person of `body_mass` [kg] and `height` [m] wearing the device: Winter's segment
+    /// A person of `body_mass` \[kg\] and `height` \[m\] wearing the device: Winter's segment
     /// fractions for the limb, plus uniform-rod exoskeleton links of the given masses, combined
     /// by the parallel-axis theorem.
     pub fn from_anthropometrics(

@@ -159,15 +159,15 @@ pub struct SafetySettings {
     /// Torque-rate limit per joint [N·m/s], > 0 (∞: none). Default (10 000, 10 000): 10 N·m
     /// per sample at 1 kHz.
     pub torque_rate_limit: Vec2,
-    /// Sample period [s] of the rate limit, > 0 (the controller's; the lifecycle and
+    /// Sample period \[s\] of the rate limit, > 0 (the controller's; the lifecycle and
     /// `exohinf.SafeController` set it). Default 1 ms.
     pub dt: f64,
-    /// Lower joint limits [rad], not NaN (−∞: none). Default hip −30°, knee 0°.
+    /// Lower joint limits \[rad\], not NaN (−∞: none). Default hip −30°, knee 0°.
     pub q_min: Vec2,
-    /// Upper joint limits [rad], > `q_min` + 2·`barrier_margin` (∞: none). Default hip
+    /// Upper joint limits \[rad\], > `q_min` + 2·`barrier_margin` (∞: none). Default hip
     /// +120°, knee +120°.
     pub q_max: Vec2,
-    /// Width of the barrier zone inside each limit [rad], finite and ≥ 0. Default 5°.
+    /// Width of the barrier zone inside each limit \[rad\], finite and ≥ 0. Default 5°.
     pub barrier_margin: f64,
     /// Barrier stiffness k per joint [N·m/rad], finite and ≥ 0. Default (300, 200).
     pub barrier_stiffness: Vec2,

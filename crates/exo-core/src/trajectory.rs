@@ -275,8 +275,8 @@ pub fn spline_second_derivatives(
     Ok(())
 }
 
-/// A C² cubic spline per joint through shared knots t, with knot values y[j] and knot second
-/// derivatives m[j] (from [`spline_second_derivatives`]). On [tᵢ, tᵢ₊₁], with h = tᵢ₊₁ − tᵢ,
+/// A C² cubic spline per joint through shared knots t, with knot values y\[j\] and knot second
+/// derivatives m\[j\] (from [`spline_second_derivatives`]). On [tᵢ, tᵢ₊₁], with h = tᵢ₊₁ − tᵢ,
 /// a = tᵢ₊₁ − t, b = t − tᵢ:
 /// S = Mᵢa³/(6h) + Mᵢ₊₁b³/(6h) + (yᵢ/h − Mᵢh/6)a + (yᵢ₊₁/h − Mᵢ₊₁h/6)b.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -29,11 +29,11 @@ type Gait = Multisine<&'static [Sine; 2]>;
 #[derive(Clone, Debug, Serialize)]
 pub struct ExoLoopReport {
     pub timing: LoopStats,
-    /// Compute time of the controller update alone (filter + Riccati + gain) [µs].
+    /// Compute time of the controller update alone (filter + Riccati + gain) \[µs\].
     pub controller_compute_us: Summary,
     /// Updates whose status was not `Ok`.
     pub degraded_updates: usize,
-    /// RMS tracking error of θ1 and θ2 over the run [rad].
+    /// RMS tracking error of θ1 and θ2 over the run \[rad\].
     pub rms_error: [f64; 2],
 }
 

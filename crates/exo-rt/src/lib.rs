@@ -10,11 +10,11 @@ pub mod exo_loop;
 /// How to run the loop.
 #[derive(Clone, Debug)]
 pub struct LoopOptions {
-    /// Loop rate [Hz] > 0.
+    /// Loop rate \[Hz\] > 0.
     pub rate_hz: f64,
     /// Number of ticks to run.
     pub ticks: usize,
-    /// Sleep until this long before each deadline, then spin [ns].
+    /// Sleep until this long before each deadline, then spin \[ns\].
     pub spin_ns: u64,
     /// Pin the thread to this CPU.
     pub cpu: Option<usize>,
@@ -33,7 +33,7 @@ impl LoopOptions {
 pub struct RtSetup {
     pub cpu_pinning: String,
     pub scheduler: String,
-    /// A set-up that will stall the loop (see [`rt_throttling_warning`]).
+    /// A set-up that will stall the loop (see `rt_throttling_warning`).
     pub warning: Option<String>,
 }
 
@@ -108,7 +108,7 @@ fn rt_throttling_warning(options: &LoopOptions, budget: Option<(i64, i64)>) -> O
     })
 }
 
-/// CLOCK_MONOTONIC now [ns].
+/// CLOCK_MONOTONIC now \[ns\].
 pub fn now_ns() -> u64 {
     let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
     // SAFETY: clock_gettime writes a timespec; CLOCK_MONOTONIC always exists on Linux.
@@ -126,7 +126,7 @@ fn sleep_until_ns(deadline: u64) {
     unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };
 }
 
-/// Percentiles of a set of durations [ns].
+/// Percentiles of a set of durations \[ns\].
 #[derive(Clone, Debug, Default, Serialize, PartialEq)]
 pub struct Summary {
     pub p50: f64,

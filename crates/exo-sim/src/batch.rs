@@ -56,7 +56,7 @@ impl JobOutcome {
     }
 }
 
-/// Wall-clock time of the controller's `update` per tick [ns], over the ticks of one run
+/// Wall-clock time of the controller's `update` per tick \[ns\], over the ticks of one run
 /// (NaN without ticks or with timing off). Each sample includes one `Instant::now()` pair.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TickTiming {
@@ -96,7 +96,7 @@ pub struct JobSummary {
     /// The figures of the run (`None` for invalid, panicked or cancelled jobs).
     pub metrics: Option<Metrics>,
     pub timing: TickTiming,
-    /// Wall-clock time of the whole job [s].
+    /// Wall-clock time of the whole job \[s\].
     pub wall_s: f64,
 }
 

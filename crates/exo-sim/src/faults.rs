@@ -41,14 +41,14 @@ pub enum FaultKind {
     Dropout,
     /// The joint's sensor repeats its last value before the window.
     Stuck { joint: Joint },
-    /// `magnitude` [rad] added to the joint's measurement on one sample.
+    /// `magnitude` \[rad\] added to the joint's measurement on one sample.
     Spike { joint: Joint, magnitude: f64 },
     /// The plant's actuators deliver at most `limit` [N·m] per joint (≥ 0), below the
     /// controller's own limit.
     ActuatorSaturation { limit: Vec2 },
     /// The joint's motor delivers no torque.
     MotorLoss { joint: Joint },
-    /// A point mass `mass` [kg] (> 0) on the shank at `distance` [m] (≥ 0) from the knee.
+    /// A point mass `mass` \[kg\] (> 0) on the shank at `distance` \[m\] (≥ 0) from the knee.
     ShankLoad { mass: f64, distance: f64 },
     /// An external torque [N·m] on the joints.
     LoadTorque { torque: Vec2 },

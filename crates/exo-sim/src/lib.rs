@@ -34,9 +34,9 @@ pub const MAX_TICKS: usize = 10_000_000;
 /// noise, no delay, no disturbance, seed 0.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SimConfig {
-    /// Sample (control) period [s] > 0.
+    /// Sample (control) period \[s\] > 0.
     pub dt: f64,
-    /// Run length [s]: round(duration/dt) samples, at least 1, at most [`MAX_TICKS`].
+    /// Run length \[s\]: round(duration/dt) samples, at least 1, at most [`MAX_TICKS`].
     pub duration: f64,
     /// RK4 steps per sample, ≥ 1.
     pub substeps: u32,
@@ -44,7 +44,7 @@ pub struct SimConfig {
     pub x0: Vec4,
     /// Initial estimate given to the estimator's and the controller's `reset` (None: x0).
     pub x_hat0: Option<Vec4>,
-    /// Standard deviation of the angle measurement noise per joint [rad], ≥ 0.
+    /// Standard deviation of the angle measurement noise per joint \[rad\], ≥ 0.
     pub noise_std: [f64; 2],
     /// Sensor delay in samples: the measurement used at sample k was taken at k − delay (the
     /// first measurement stands in for the earlier ones). Less than the number of samples.
@@ -127,7 +127,7 @@ pub enum Outcome {
 #[derive(Clone, Debug, PartialEq)]
 pub struct SimResult {
     pub dt: f64,
-    /// Sample times k dt [s].
+    /// Sample times k dt \[s\].
     pub t: Vec<f64>,
     /// Plant state at the sample.
     pub x: Vec<Vec4>,

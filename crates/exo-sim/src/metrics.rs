@@ -2,7 +2,7 @@
 
 use exo_core::types::{Mat4, Vec2, Vec4};
 
-/// The settling band's floor: 0.5° [rad].
+/// The settling band's floor: 0.5° \[rad\].
 pub const SETTLING_FLOOR: f64 = 0.5 * core::f64::consts::PI / 180.0;
 /// The settling band's fraction of the reference's range per joint.
 pub const SETTLING_FRACTION: f64 = 0.02;
@@ -11,20 +11,20 @@ pub const SETTLING_FRACTION: f64 = 0.02;
 /// rad). Integrals are sums over the samples times dt (exact for the held torque).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Tracking {
-    /// √(mean e²) per joint [rad].
+    /// √(mean e²) per joint \[rad\].
     pub rms_error: [f64; 2],
-    /// max |e| per joint [rad].
+    /// max |e| per joint \[rad\].
     pub max_error: [f64; 2],
-    /// The band per joint: max(2 % of (max − min) of the reference angle, 0.5°) [rad].
+    /// The band per joint: max(2 % of (max − min) of the reference angle, 0.5°) \[rad\].
     pub settling_band: [f64; 2],
-    /// The time after which |e| stays within the band, per joint [s]: the start of the sample
+    /// The time after which |e| stays within the band, per joint \[s\]: the start of the sample
     /// after the last one outside it (0 if never outside, NaN if the last sample is outside).
     pub settling_time: [f64; 2],
     /// max |u| per joint [N·m].
     pub peak_torque: [f64; 2],
     /// ∫ uᵀu dt [N²·m²·s].
     pub control_energy: f64,
-    /// ∫ |τⱼ q̇ⱼ| dt per joint [J], the actuator's absolute mechanical work (q̇ at the sample).
+    /// ∫ |τⱼ q̇ⱼ| dt per joint \[J\], the actuator's absolute mechanical work (q̇ at the sample).
     pub work: [f64; 2],
     /// ∫ ‖e‖²_Q dt over the full state error.
     pub error_energy: f64,

@@ -10,10 +10,10 @@ use exo_rt::{exo_loop, LoopOptions, Summary};
 #[derive(Parser)]
 #[command(version, about)]
 struct Args {
-    /// Loop rate [Hz].
+    /// Loop rate \[Hz\].
     #[arg(long, default_value_t = 1000.0)]
     rate: f64,
-    /// Duration [s].
+    /// Duration \[s\].
     #[arg(long, default_value_t = 10.0)]
     seconds: f64,
     /// Pin the loop thread to this CPU.
@@ -22,7 +22,7 @@ struct Args {
     /// Run under SCHED_FIFO with this priority (1-99) when permitted.
     #[arg(long)]
     fifo: Option<i32>,
-    /// Busy-wait this long before each deadline [µs].
+    /// Busy-wait this long before each deadline \[µs\].
     #[arg(long, default_value_t = 50)]
     spin_us: u64,
     /// Before each busy-wait, run the update once on a copy of the controller (with the last
