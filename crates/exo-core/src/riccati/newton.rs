@@ -326,8 +326,7 @@ mod dd {
 
     /// The product's error as one fused multiply-add, fma(a, b, −p) = a·b − p exactly: the
     /// same (p, e) as Dekker's, bit for bit, in two instructions instead of seventeen (both are
-    /// exact while the products stay clear of the subnormal range; the data of a solve are
-    /// scaled to keep them there, see `solver::SAFE_MIN`). Only
+    /// exact while the products do not underflow). Only
     /// inside functions compiled with the `fma` target feature (see `residual_norm_accurate`).
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     pub(super) struct Fused;
