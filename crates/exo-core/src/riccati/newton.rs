@@ -325,9 +325,9 @@ mod dd {
     }
 
     /// The product's error as one fused multiply-add, fma(a, b, −p) = a·b − p exactly: the
-    /// same (p, e) as Dekker's, bit for bit, in two instructions instead of seventeen (both are
-    /// exact while the products do not underflow). Only
-    /// inside functions compiled with the `fma` target feature (see `residual_norm_accurate`).
+    /// same (p, e) as Dekker's, bit for bit (both are exact while the products do not
+    /// underflow), in two instructions instead of seventeen. Only inside functions compiled
+    /// with the `fma` target feature (see `residual_norm_accurate`).
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     pub(super) struct Fused;
 
