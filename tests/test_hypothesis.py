@@ -45,6 +45,12 @@ any_input = st.one_of(
 )
 
 
+def norm(x: np.ndarray) -> float:
+    """‖x‖_F without overflow: entries up to float64's maximum square to ∞ in `np.linalg.norm`."""
+    big = float(np.abs(x).max()) if x.size else 0.0
+    return big * float(np.linalg.norm(x / big)) if big > 0.0 else 0.0
+
+
 def finite_array(a, shape) -> None:
     a = np.asarray(a)
     assert a.dtype == np.float64 and a.shape == shape and np.isfinite(a).all(), a
@@ -134,8 +140,20 @@ def test_riccati_returns_a_residual_checked_solution_or_a_typed_error(n, data, r
         F = A - S @ P
     if not (np.isfinite(res).all() and np.isfinite(scale).all() and np.isfinite(F).all()):
         return  # data near the overflow threshold: the check itself cannot be evaluated in float64
-    assert np.linalg.norm(res) <= 2e-8 * max(np.linalg.norm(scale), np.finfo(float).tiny)
-    assert np.linalg.eigvals(F).real.max() < 1e-7 * np.linalg.norm(F)
+    assert norm(res) <= 2e-8 * max(norm(scale), np.finfo(float).tiny)
+    # Eigenvalues scale with F: tested on F / max |F_ij| (‖F‖ may square past float64 here,
+    # as for A = −1.3e154, where P ≈ 3.7e-158 is right).
+    big = np.abs(F).max()
+    assert big == 0.0 or np.linalg.eigvals(F / big).real.max() < 1e-7 * norm(F / big)
+
+
+def test_riccati_at_a_closed_loop_near_the_overflow_threshold():
+    # The example hypothesis found for the check above (its norm of F overflowed, not the
+    # solver): 2aP + q + P² = 0 (S = −1/ρ² = −1) has the stabilizing root P = q / (|a| + √(a² − q))
+    # ≈ q / (2|a|) = 3.7e-158, with A − SP ≈ a.
+    a, q = -1.34078079e154, 1e-3
+    P = ex.hinf_care([[a]], [[0.0]], [[q]], 1.0, 1.0)
+    assert abs(P[0, 0] / (q / (2 * abs(a))) - 1) <= 1e-14
 
 
 fault = st.one_of(
