@@ -80,7 +80,7 @@ pub(crate) fn solve<const NS: usize, const MS: usize>(
         // The caller's P = 2^−kb P̃ overflows, or its largest entry falls below the normal range
         // (where it would keep fewer than 53 bits).
         Ok(_) if largest > 0.0 && !(f64::MIN_POSITIVE..=f64::MAX).contains(&times_pow2(largest, -kb)) => {
-            Err(RiccatiError::SolutionOutOfRange { exponent: libm::frexp(largest).1 - kb })
+            Err(RiccatiError::SolutionOutOfRange { exponent: binary_exponent(largest) - kb })
         }
         Ok(report) => Ok(RiccatiReport {
             min_eig_p: times_pow2(report.min_eig_p, -kb),
@@ -125,7 +125,7 @@ const MAX_IMBALANCE: i32 = 16;
 /// (‖S‖/2^kb ≈ 2^kb‖Q‖), ka brings the larger of ‖A‖ and √(‖S‖‖Q‖) to ≈ 1; with S or Q zero,
 /// kb brings the other one to ≈ 1 instead.
 fn equation_scaling(largest: [f64; 3]) -> (i32, i32) {
-    let [ea, es, eq] = largest.map(|v| (v > 0.0).then(|| libm::frexp(v).1));
+    let [ea, es, eq] = largest.map(|v| (v > 0.0).then(|| binary_exponent(v)));
     // From exponents of finite numbers (−1073 … 1024): |ka| ≤ 1073, |kb| ≤ 2097, so every
     // combined exponent is within the range of `times_pow2`.
     match (ea, es, eq) {
@@ -136,6 +136,16 @@ fn equation_scaling(largest: [f64; 3]) -> (i32, i32) {
         (ea, Some(es), None) => (-ea.unwrap_or(0), es - ea.unwrap_or(0)),
         (ea, None, Some(eq)) => (-ea.unwrap_or(0), ea.unwrap_or(0) - eq),
         (ea, None, None) => (-ea.unwrap_or(0), 0),
+    }
+}
+
+/// The exponent e of x = m·2^e with ½ ≤ |m| < 1 (libm's `frexp`), read from the bits of a
+/// normal x: on every solve's path, where `frexp` costs a call and its subnormal handling.
+fn binary_exponent(x: f64) -> i32 {
+    if x.is_normal() {
+        ((x.to_bits() >> 52) & 0x7ff) as i32 - 1022
+    } else {
+        libm::frexp(x).1
     }
 }
 
@@ -385,7 +395,7 @@ fn pow2_scaled<const NS: usize>(m: MatRef<'_, NS>, k: i32) -> [[f64; NS]; NS] {
 /// finite: k = 0); returns k.
 fn scale_to_unit<const NS: usize>(n: usize, p: MatRef<'_, NS>, out: &mut MatMut<'_, NS>) -> i32 {
     let big = dense::max_abs(n, n, p);
-    let k = if big > 0.0 && big.is_finite() { libm::frexp(big).1 } else { 0 };
+    let k = if big > 0.0 && big.is_finite() { binary_exponent(big) } else { 0 };
     dense::copy(n, n, MatRef::new(&pow2_scaled(p, -k)), out);
     k
 }
@@ -617,6 +627,25 @@ fn build_hamiltonian<const NS: usize, const MS: usize>(
             h[(i, n + j)] = -s[(i, j)] / (ei * ej);
             h[(n + i, j)] = -q[(i, j)] * (ei * ej);
             h[(n + i, n + j)] = -a[(j, i)] * (ei / ej);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::binary_exponent;
+
+    #[test]
+    fn binary_exponent_is_frexps() {
+        let mut x = f64::MAX;
+        while x > 0.0 {
+            for v in [x, -x, x * 0.75, x * 0.5000001] {
+                assert_eq!(binary_exponent(v), libm::frexp(v).1, "{v:e}");
+            }
+            x *= 0.3;
+        }
+        for v in [f64::MIN_POSITIVE, 5e-324, 1e-310, 1.0, 0.5, 0.9999999999999999] {
+            assert_eq!(binary_exponent(v), libm::frexp(v).1, "{v:e}");
         }
     }
 }
