@@ -547,6 +547,9 @@ mod tests {
     /// error alone (≈ 1e-14 of the terms, which reach ≈ 100), far below the plain evaluation's
     /// rounding level. The double-double residual recovers it entry by entry to a few ulps of
     /// the residual itself, whichever exact product the CPU allows.
+    type DoubleDouble =
+        fn(&Equation<'_, 4>, MatRef<'_, 4>, &mut MatMut<'_, 4>, &mut MatMut<'_, 4>, &mut MatMut<'_, 4>) -> f64;
+
     #[test]
     fn accurate_residual_is_exact_at_the_rounding_level_of_q() {
         let mut seed = 7;
@@ -558,22 +561,15 @@ mod tests {
                 core::array::from_fn(|i| -(terms[j][i] as f64) * libm::exp2(-f64::from(FRAC)))
             });
             let eq = Equation::new(MatRef::new(&a), MatRef::new(&s), MatRef::new(&q));
-            let (mut r, mut w_hi, mut w_lo) = ([[0.0; 4]; 4], [[0.0; 4]; 4], [[0.0; 4]; 4]);
-            residual_norm_accurate(
-                &eq,
-                MatRef::new(&p),
-                &mut MatMut::new(&mut r),
-                &mut MatMut::new(&mut w_hi),
-                &mut MatMut::new(&mut w_lo),
-            );
-            let (mut dekker, mut d_hi, mut d_lo) = ([[0.0; 4]; 4], [[0.0; 4]; 4], [[0.0; 4]; 4]);
-            residual_dd::<dd::Dekker, 4>(
-                &eq,
-                MatRef::new(&p),
-                &mut MatMut::new(&mut dekker),
-                &mut MatMut::new(&mut d_hi),
-                &mut MatMut::new(&mut d_lo),
-            );
+            // (R, W_hi, W_lo) of one double-double evaluation.
+            let evaluate = |residual: DoubleDouble| {
+                let mut out = [[[0.0; 4]; 4]; 3];
+                let [r, hi, lo] = &mut out;
+                residual(&eq, MatRef::new(&p), &mut MatMut::new(r), &mut MatMut::new(hi), &mut MatMut::new(lo));
+                out
+            };
+            let [r, w_hi, w_lo] = evaluate(residual_norm_accurate::<4>);
+            let [dekker, d_hi, d_lo] = evaluate(residual_dd::<dd::Dekker, 4>);
             let (mut sp, mut ac, mut plain) = ([[0.0; 4]; 4], [[0.0; 4]; 4], [[0.0; 4]; 4]);
             let mut plain_work =
                 ResidualWork { sp: MatMut::new(&mut sp), ac: MatMut::new(&mut ac), r: MatMut::new(&mut plain) };
