@@ -13,7 +13,11 @@
 //!   Hessenberg reduction and the Francis double-shift QR iteration (LAPACK dlahqr, see
 //!   [`schur`](self) internals), then reordered so the n eigenvalues with Re λ < 0 come first by
 //!   swapping adjacent 1×1/2×2 blocks (Bai–Demmel, LAPACK dtrexc/dlaexc, swaps failing the
-//!   stability test are rejected). With Z = [[U11, U12], [U21, U22]], P = U21 U11⁻¹, computed by
+//!   stability test are rejected): [`SchurOrdering::Swaps`]. By default the order is made
+//!   directly instead ([`SchurOrdering::Shifts`]): the unstable eigenvalues, estimated from the
+//!   even characteristic polynomial of H, are deflated at the bottom of the Hessenberg form by
+//!   QR sweeps with them as shifts, and the stable block is never iterated; where that fails the
+//!   solve falls back to the swaps. With Z = [[U11, U12], [U21, U22]], P = U21 U11⁻¹, computed by
 //!   solving U11ᵀ Pᵀ = U21ᵀ with Gaussian elimination with partial pivoting, which also yields
 //!   U11⁻¹ and so the exact reciprocal 1-norm condition number of U11. P is symmetrized; then
 //!   one Newton step ([`RiccatiSettings::refine`]) on the residual evaluated in double-double
@@ -337,6 +341,29 @@ pub struct RiccatiSettings {
     /// inconclusive test (inside the margin, or n > 4) falls back to the eigenvalues. This is
     /// the controller's setting at 1 kHz, where the spectra are diagnostics it does not read.
     pub spectra: bool,
+    /// How the Schur method finds the stable invariant subspace. Default
+    /// [`SchurOrdering::Shifts`]; [`rho_min`] always uses [`SchurOrdering::Swaps`].
+    pub ordering: SchurOrdering,
+}
+
+/// The two orderings of the Hamiltonian's Schur form (both give a block Schur form whose
+/// leading n Schur vectors span the stable invariant subspace).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SchurOrdering {
+    /// The unstable eigenvalues, estimated from the Hamiltonian's characteristic polynomial
+    /// (even: a degree-n polynomial in λ², whose roots are the eigenvalues of an n×n companion
+    /// matrix), are deflated at the bottom of the Hessenberg form by QR sweeps with them as
+    /// shifts, two at a time, smallest first: about two sweeps per pair, no swaps, and the
+    /// stable block never iterated (on the exoskeleton problem 46 k instructions against 65 k).
+    /// When an estimate is unusable or a deflation fails (eigenvalues near the axis, shift
+    /// blurring), the solve falls back to [`SchurOrdering::Swaps`], which then also classifies
+    /// the failure.
+    Shifts,
+    /// The real Schur form by the Francis QR iteration, then the stable eigenvalues moved to
+    /// the top by swapping 1×1 and 2×2 blocks (Bai–Demmel, as LAPACK dtrexc): Laub's method as
+    /// published. The spectrum is read from the whole Schur form, which is what the
+    /// γ-iteration needs at the boundary of feasibility.
+    Swaps,
 }
 
 impl Default for RiccatiSettings {
@@ -354,6 +381,7 @@ impl Default for RiccatiSettings {
             require_positive_definite: true,
             pd_rtol: 1e-13,
             spectra: true,
+            ordering: SchurOrdering::Shifts,
         }
     }
 }
@@ -524,7 +552,9 @@ pub fn solve_hinf<const N: usize, const M: usize, const K: usize>(
 }
 
 /// The smallest ρ for which the H∞ equation at (A, B, Q, r, L) has a stabilizing, positive
-/// definite solution (cold path with `settings`), by the bisection of [`rho_min_by`].
+/// definite solution (cold path with `settings`, its ordering always
+/// [`SchurOrdering::Swaps`]: at the boundary the spectrum is read from the whole Schur form),
+/// by the bisection of [`rho_min_by`].
 #[allow(clippy::too_many_arguments)]
 pub fn rho_min<const N: usize, const M: usize, const K: usize>(
     a: &SMatrix<f64, N, N>,
@@ -536,7 +566,8 @@ pub fn rho_min<const N: usize, const M: usize, const K: usize>(
     search: &RhoSearch,
 ) -> Result<RhoMin, RiccatiError> {
     check_weight_scalars(r, 1.0)?;
-    rho_min_by(|rho| solve_hinf(a, b, q, r, rho, l, None, settings).map(|_| ()), search)
+    let settings = RiccatiSettings { ordering: SchurOrdering::Swaps, ..*settings };
+    rho_min_by(|rho| solve_hinf(a, b, q, r, rho, l, None, &settings).map(|_| ()), search)
 }
 
 fn check_len(len: usize, needed: usize, what: &'static str) -> Result<(), RiccatiError> {
@@ -747,12 +778,13 @@ pub fn rho_min_dyn(
     search: &RhoSearch,
 ) -> Result<RhoMin, RiccatiError> {
     check_weight_scalars(r, 1.0)?;
+    let settings = RiccatiSettings { ordering: SchurOrdering::Swaps, ..*settings };
     let mut s = [0.0f64; MAX_DYN_ORDER * MAX_DYN_ORDER];
     let mut p = [0.0f64; MAX_DYN_ORDER * MAX_DYN_ORDER];
     rho_min_by(
         |rho| {
             hinf_weight_dyn(n, m, b, r, rho, k, l, &mut s)?;
-            solve_dyn(n, a, &s, q, None, &mut p, settings).map(|_| ())
+            solve_dyn(n, a, &s, q, None, &mut p, &settings).map(|_| ())
         },
         search,
     )

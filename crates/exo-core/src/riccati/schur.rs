@@ -9,6 +9,9 @@
 //!   and 2×2 blocks with the Bai–Demmel direct method (dtrsen → dtrexc → dlaexc), rejecting a swap
 //!   that fails the standard stability test (the swapped-out block's residual exceeds
 //!   10 ε ‖D‖_max, D the 2×2…4×4 block being swapped);
+//! - [`hessenberg_charpoly`], [`hamiltonian_shifts`], [`deflate_unstable`]: the ordering by
+//!   shifts instead of swaps — the Hamiltonian's unstable eigenvalues estimated from its
+//!   characteristic polynomial, then deflated at the bottom by QR sweeps with them as shifts;
 //! - [`balance_symplectic`]: the diagonal scaling of a Hamiltonian by powers of two that keeps it
 //!   Hamiltonian (dgebal on H, averaged into D = diag(E, E⁻¹)).
 //!
@@ -267,6 +270,113 @@ pub(crate) fn hessenberg<const LD: usize>(n: usize, h: &mut MatMut<'_, LD>, mut 
     }
 }
 
+/// h[(k, k−1)] is negligible (k ≥ 1): the Ahues–Tisseur test of dlahqr, against its
+/// neighbours on the diagonal and the superdiagonal.
+fn negligible_subdiagonal<const LD: usize>(n: usize, h: MatRef<'_, LD>, k: usize) -> bool {
+    let smlnum = SAFMIN * (n as f64 / EPS);
+    let hkk1 = h[(k, k - 1)].abs();
+    if hkk1 <= smlnum {
+        return true;
+    }
+    let mut tst = h[(k - 1, k - 1)].abs() + h[(k, k)].abs();
+    if tst == 0.0 {
+        if k >= 2 {
+            tst += h[(k - 1, k - 2)].abs();
+        }
+        if k + 1 < n {
+            tst += h[(k + 1, k)].abs();
+        }
+    }
+    if hkk1 > EPS * tst {
+        return false;
+    }
+    let hk1k = h[(k - 1, k)].abs();
+    let ab = hkk1.max(hk1k);
+    let ba = hkk1.min(hk1k);
+    let diff = (h[(k - 1, k - 1)] - h[(k, k)]).abs();
+    let aa = h[(k, k)].abs().max(diff);
+    let bb = h[(k, k)].abs().min(diff);
+    let s = aa + ab;
+    ba * (ab / s) <= smlnum.max(EPS * (bb * (aa / s)))
+}
+
+/// One implicit double-shift QR sweep on the active block l..=i of the Hessenberg `h`, with the
+/// shifts [re₁, im₁, re₂, im₂] (a real pair or a complex-conjugate pair); the reflectors are
+/// applied to the columns up to i2 and the rows from i1 (the whole matrix for the Schur form,
+/// the block alone for its eigenvalues) and accumulated into `z`. The bulge starts at the
+/// lowest row m where two consecutive subdiagonal entries are small enough (dlahqr).
+fn francis_sweep<const LD: usize>(
+    n: usize,
+    h: &mut MatMut<'_, LD>,
+    mut z: Option<&mut MatMut<'_, LD>>,
+    [l, i, i1, i2]: [usize; 4],
+    [rt1r, rt1i, rt2r, rt2i]: [f64; 4],
+) {
+    // Look for two consecutive small subdiagonal elements.
+    let mut v = [0.0f64; 3];
+    let mut m = i - 2;
+    loop {
+        let h21s0 = h[(m + 1, m)];
+        let s = (h[(m, m)] - rt2r).abs() + rt2i.abs() + h21s0.abs();
+        let h21s = h21s0 / s;
+        v[0] = h21s * h[(m, m + 1)] + (h[(m, m)] - rt1r) * ((h[(m, m)] - rt2r) / s) - rt1i * (rt2i / s);
+        v[1] = h21s * (h[(m, m)] + h[(m + 1, m + 1)] - rt1r - rt2r);
+        v[2] = h21s * h[(m + 2, m + 1)];
+        let s = v[0].abs() + v[1].abs() + v[2].abs();
+        v[0] /= s;
+        v[1] /= s;
+        v[2] /= s;
+        if m == l {
+            break;
+        }
+        let h00 = h[(m, m - 1)].abs() * (v[1].abs() + v[2].abs());
+        let h11m = v[0].abs() * (h[(m - 1, m - 1)].abs() + h[(m, m)].abs() + h[(m + 1, m + 1)].abs());
+        if h00 <= EPS * h11m {
+            break;
+        }
+        m -= 1;
+    }
+    // The double-shift QR sweep.
+    for k in m..i {
+        let nr = 3.min(i - k + 1);
+        if k > m {
+            v[0] = h[(k, k - 1)];
+            v[1] = h[(k + 1, k - 1)];
+            if nr == 3 {
+                v[2] = h[(k + 2, k - 1)];
+            }
+        }
+        let mut alpha = v[0];
+        let t1 = larfg(&mut alpha, v.get_mut(1..nr).unwrap_or_default());
+        v[0] = alpha;
+        if k > m {
+            h[(k, k - 1)] = v[0];
+            h[(k + 1, k - 1)] = 0.0;
+            if k + 1 < i {
+                h[(k + 2, k - 1)] = 0.0;
+            }
+        } else if m > l {
+            h[(k, k - 1)] *= 1.0 - t1;
+        }
+        // (I − τ v vᵀ) with v = [1, v₂(, v₃)] on rows/columns k.. of H and on Z.
+        if nr == 3 {
+            let v = [1.0, v[1], v[2]];
+            reflect_left(h, &v, t1, k, k, i2 + 1);
+            reflect_right(h, &v, t1, i1, (k + 3).min(i) + 1, k);
+            if let Some(z) = z.as_deref_mut() {
+                reflect_right(z, &v, t1, 0, n, k);
+            }
+        } else if nr == 2 {
+            let v = [1.0, v[1]];
+            reflect_left(h, &v, t1, k, k, i2 + 1);
+            reflect_right(h, &v, t1, i1, i + 1, k);
+            if let Some(z) = z.as_deref_mut() {
+                reflect_right(z, &v, t1, 0, n, k);
+            }
+        }
+    }
+}
+
 /// The Francis double-shift QR iteration on the upper Hessenberg n×n block of `h`
 /// (LAPACK dlahqr with ilo = 1, ihi = n). With `want_t` the full quasi-triangular Schur form
 /// is computed, otherwise only the diagonal blocks (the eigenvalues) are; with `z` the
@@ -292,8 +402,6 @@ pub(crate) fn hqr<const LD: usize>(
     if n >= 3 {
         h[(n - 1, n - 3)] = 0.0;
     }
-    let ulp = EPS;
-    let smlnum = SAFMIN * (n as f64 / ulp);
     let (mut i1, mut i2) = (0usize, n - 1);
     let itmax = 30 * n.max(10);
     let mut kdefl = 0usize;
@@ -305,32 +413,7 @@ pub(crate) fn hqr<const LD: usize>(
         for _its in 0..=itmax {
             // Look for a single small subdiagonal element.
             let mut k = i;
-            while k > l {
-                let hkk1 = h[(k, k - 1)].abs();
-                if hkk1 <= smlnum {
-                    break;
-                }
-                let mut tst = h[(k - 1, k - 1)].abs() + h[(k, k)].abs();
-                if tst == 0.0 {
-                    if k >= 2 {
-                        tst += h[(k - 1, k - 2)].abs();
-                    }
-                    if k + 1 < n {
-                        tst += h[(k + 1, k)].abs();
-                    }
-                }
-                if hkk1 <= ulp * tst {
-                    let hk1k = h[(k - 1, k)].abs();
-                    let ab = hkk1.max(hk1k);
-                    let ba = hkk1.min(hk1k);
-                    let diff = (h[(k - 1, k - 1)] - h[(k, k)]).abs();
-                    let aa = h[(k, k)].abs().max(diff);
-                    let bb = h[(k, k)].abs().min(diff);
-                    let s = aa + ab;
-                    if ba * (ab / s) <= smlnum.max(ulp * (bb * (aa / s))) {
-                        break;
-                    }
-                }
+            while k > l && !negligible_subdiagonal(n, h.rb(), k) {
                 k -= 1;
             }
             l = k;
@@ -397,69 +480,7 @@ pub(crate) fn hqr<const LD: usize>(
                     rt2i = 0.0;
                 }
             }
-            // Look for two consecutive small subdiagonal elements.
-            let mut v = [0.0f64; 3];
-            let mut m = i - 2;
-            loop {
-                let h21s0 = h[(m + 1, m)];
-                let s = (h[(m, m)] - rt2r).abs() + rt2i.abs() + h21s0.abs();
-                let h21s = h21s0 / s;
-                v[0] = h21s * h[(m, m + 1)] + (h[(m, m)] - rt1r) * ((h[(m, m)] - rt2r) / s) - rt1i * (rt2i / s);
-                v[1] = h21s * (h[(m, m)] + h[(m + 1, m + 1)] - rt1r - rt2r);
-                v[2] = h21s * h[(m + 2, m + 1)];
-                let s = v[0].abs() + v[1].abs() + v[2].abs();
-                v[0] /= s;
-                v[1] /= s;
-                v[2] /= s;
-                if m == l {
-                    break;
-                }
-                let h00 = h[(m, m - 1)].abs() * (v[1].abs() + v[2].abs());
-                let h11m = v[0].abs() * (h[(m - 1, m - 1)].abs() + h[(m, m)].abs() + h[(m + 1, m + 1)].abs());
-                if h00 <= ulp * h11m {
-                    break;
-                }
-                m -= 1;
-            }
-            // The double-shift QR sweep.
-            for k in m..i {
-                let nr = 3.min(i - k + 1);
-                if k > m {
-                    v[0] = h[(k, k - 1)];
-                    v[1] = h[(k + 1, k - 1)];
-                    if nr == 3 {
-                        v[2] = h[(k + 2, k - 1)];
-                    }
-                }
-                let mut alpha = v[0];
-                let t1 = larfg(&mut alpha, v.get_mut(1..nr).unwrap_or_default());
-                v[0] = alpha;
-                if k > m {
-                    h[(k, k - 1)] = v[0];
-                    h[(k + 1, k - 1)] = 0.0;
-                    if k + 1 < i {
-                        h[(k + 2, k - 1)] = 0.0;
-                    }
-                } else if m > l {
-                    h[(k, k - 1)] *= 1.0 - t1;
-                }
-                // (I − τ v vᵀ) with v = [1, v₂(, v₃)] on rows/columns k.. of H and on Z.
-                if nr == 3 {
-                    let v = [1.0, v[1], v[2]];
-                    reflect_left(h, &v, t1, k, k, i2 + 1);
-                    reflect_right(h, &v, t1, i1, (k + 3).min(i) + 1, k);
-                    if let Some(z) = z.as_deref_mut() {
-                        reflect_right(z, &v, t1, 0, n, k);
-                    }
-                } else if nr == 2 {
-                    let v = [1.0, v[1]];
-                    reflect_left(h, &v, t1, k, k, i2 + 1);
-                    reflect_right(h, &v, t1, i1, i + 1, k);
-                    if let Some(z) = z.as_deref_mut() {
-                        reflect_right(z, &v, t1, 0, n, k);
-                    }
-                }
-            }
+            francis_sweep(n, h, z.as_deref_mut(), [l, i, i1, i2], [rt1r, rt1i, rt2r, rt2i]);
             *sweeps += 1;
         }
         if !converged {
@@ -490,6 +511,219 @@ pub(crate) fn hqr<const LD: usize>(
         if i == 0 {
             return Ok(());
         }
+    }
+}
+
+/// The characteristic polynomial det(xI − H) of the upper Hessenberg m×m block of `h`
+/// (m ≤ LD), by the recurrence over its leading principal submatrices (Wilkinson, *The
+/// Algebraic Eigenvalue Problem*, §7.11): with p₀ = 1,
+/// p_k(x) = (x − h_kk) p_{k−1}(x) − Σ_{i<k} h_ik (h_{i+1,i} ⋯ h_{k,k−1}) p_{i−1}(x).
+/// `coef[k−1][j]` holds the coefficient of x^j in p_k (j < k; p_k is monic); the answer is row m−1.
+pub(crate) fn hessenberg_charpoly<const LD: usize>(m: usize, h: MatRef<'_, LD>, coef: &mut [[f64; LD]; LD]) {
+    /// Coefficients of x^0..x^(d−1) of p_d (row d − 1 of `coef`; p₀ has none).
+    fn lower<const LD: usize>(coef: &[[f64; LD]; LD], d: usize) -> &[f64] {
+        d.checked_sub(1).and_then(|r| coef.get(r)).and_then(|row| row.get(..d)).unwrap_or(&[])
+    }
+    for k in 1..=m.min(LD) {
+        let mut row = [0.0f64; LD];
+        // (x − h_kk) p_{k−1}: x p_{k−1} shifts its coefficients up (its x^k is implicit), and
+        // −h_kk p_{k−1} includes p_{k−1}'s leading 1 at x^(k−1).
+        let hkk = h[(k - 1, k - 1)];
+        let prev = lower(coef, k - 1);
+        for (j, &c) in prev.iter().enumerate() {
+            if let Some(r) = row.get_mut(j + 1) {
+                *r += c;
+            }
+        }
+        for (r, &c) in row.iter_mut().zip(prev) {
+            *r -= hkk * c;
+        }
+        if let Some(r) = row.get_mut(k - 1) {
+            *r -= hkk;
+        }
+        // − Σ_{i<k} h_ik (h_{i+1,i} ⋯ h_{k,k−1}) p_{i−1}, the product built from i = k − 1 down.
+        let mut prod = 1.0;
+        for i in (1..k).rev() {
+            prod *= h[(i, i - 1)];
+            let w = h[(i - 1, k - 1)] * prod;
+            for (r, &c) in row.iter_mut().zip(lower(coef, i - 1)) {
+                *r -= w * c;
+            }
+            if let Some(r) = row.get_mut(i - 1) {
+                *r -= w;
+            }
+        }
+        if let Some(out) = coef.get_mut(k - 1) {
+            *out = row;
+        }
+    }
+}
+
+/// Sweeps spent on one group of exact shifts before [`deflate_unstable`] gives up.
+const MAX_SWEEPS_PER_SHIFT: usize = 4;
+
+/// Estimates of a 2m×2m Hamiltonian's eigenvalues with Re λ > 0, as the shifts of
+/// [`deflate_unstable`]'s sweeps: its characteristic polynomial is even, p(x) = q(x²) with q of
+/// degree m, so λ = √μ over the roots μ of q — found as the eigenvalues of q's companion matrix
+/// (m×m, in `work`) after the change of variable μ = σν (σ a power of two near the geometric
+/// mean of |μ|) that keeps its entries near unity. `coef` is [`hessenberg_charpoly`]'s of the
+/// Hessenberg form of H. Writes the groups of shifts into `groups`, returns how many;
+/// `Err(())` if a root μ is real and ≤ 0 (λ on the imaginary axis), the iteration fails or a
+/// value is not finite.
+pub(crate) fn hamiltonian_shifts<const LD: usize>(
+    m: usize,
+    coef: &[f64],
+    work: &mut MatMut<'_, LD>,
+    groups: &mut [ShiftGroup; LD],
+    sweeps: &mut u32,
+) -> Result<usize, ()> {
+    let m = m.min(LD);
+    let c0 = coef.first().copied().unwrap_or(0.0).abs();
+    if m == 0 || !(c0 > 0.0) || !c0.is_finite() {
+        return Err(());
+    }
+    let sigma = libm::exp2(libm::round(libm::log2(c0) / m as f64));
+    // q(σν)/σ^m = ν^m + Σ_j (c_2j / σ^(m−j)) ν^j; companion in upper Hessenberg form.
+    for j in 0..m {
+        for i in 0..m {
+            work[(i, j)] = if i == j + 1 { 1.0 } else { 0.0 };
+        }
+    }
+    let mut scale = 1.0;
+    for j in (0..m).rev() {
+        scale /= sigma;
+        work[(0, m - 1 - j)] = -coef.get(2 * j).copied().unwrap_or(f64::NAN) * scale;
+    }
+    if !(0..m).all(|j| work[(0, j)].is_finite()) {
+        return Err(());
+    }
+    hqr(m, work, None, false, sweeps)?;
+    // Complex pairs are groups as they come; the real roots are sorted and paired neighbour
+    // with neighbour (a last one alone). The groups go smallest magnitude first, to the very
+    // bottom: on graded Hamiltonians (badly scaled data) the opposite order cost up to three
+    // digits of the solution where this one matches the ordering by swaps (tests/test_riccati.py).
+    let mut reals = [0.0f64; LD];
+    let (mut len, mut nreal) = (0usize, 0usize);
+    let mut k = 0;
+    while k < m {
+        let a = sigma * work[(k, k)];
+        if k + 1 < m && work[(k + 1, k)] != 0.0 {
+            // μ = a ± ib → λ = α ± iβ, α = √((|μ| + a)/2), β = b/(2α).
+            let b = sigma * crate::float::sqrt(work[(k, k + 1)].abs()) * crate::float::sqrt(work[(k + 1, k)].abs());
+            let alpha = crate::float::sqrt(0.5 * (hypot(a, b) + a));
+            let beta = b / (2.0 * alpha);
+            if !(alpha > 0.0 && beta.is_finite()) {
+                return Err(());
+            }
+            if let Some(g) = groups.get_mut(len) {
+                *g = ShiftGroup { shifts: [alpha, beta, alpha, -beta], size: 2 };
+                len += 1;
+            }
+            k += 2;
+            continue;
+        }
+        if !(a > 0.0) {
+            return Err(());
+        }
+        if let Some(r) = reals.get_mut(nreal) {
+            *r = crate::float::sqrt(a);
+            nreal += 1;
+        }
+        k += 1;
+    }
+    let reals = reals.get_mut(..nreal).unwrap_or_default();
+    reals.sort_unstable_by(|x, y| y.total_cmp(x));
+    for pair in reals.chunks(2) {
+        let (first, second) = match *pair {
+            [x, y] => (x, y),
+            [x] => (x, x),
+            _ => continue,
+        };
+        if let Some(g) = groups.get_mut(len) {
+            *g = ShiftGroup { shifts: [first, 0.0, second, 0.0], size: pair.len() };
+            len += 1;
+        }
+    }
+    let groups = groups.get_mut(..len).unwrap_or_default();
+    groups.sort_unstable_by(|x, y| hypot(x.shifts[0], x.shifts[1]).total_cmp(&hypot(y.shifts[0], y.shifts[1])));
+    Ok(len)
+}
+
+/// The shifts of one double-shift sweep, [re₁, im₁, re₂, im₂] (a real pair or a complex
+/// pair), and how many eigenvalues (1 or 2) they stand for.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct ShiftGroup {
+    pub shifts: [f64; 4],
+    pub size: usize,
+}
+
+/// Orders the spectrum of the Hessenberg `h` by shifts instead of swaps: QR sweeps whose
+/// shifts are (estimates of) its eigenvalues with Re λ > 0, one group at a time, deflate those
+/// at the bottom of `h` (in exact arithmetic an exact shift deflates in one sweep: it makes the
+/// sweep's QR factor singular; with an estimate δ off, each sweep shrinks the coupling by about
+/// (δ/gap)²). The result is a block Schur form Zᵀ H Z = [[T11, T12], [0, T22]] with
+/// Re Λ(T22) > 0, so the leading columns of `z` span the invariant subspace of the rest — all
+/// the Schur method needs — with T11 and T22 left Hessenberg and T12 not formed (reflectors
+/// act inside the active block only). Returns the number of rows of T11 and the smallest real
+/// part in T22; `Err(())` when a group has not deflated after [`MAX_SWEEPS_PER_SHIFT`] sweeps
+/// or deflated eigenvalues with Re ≤ 0, and the caller must start again with the QR iteration.
+pub(crate) fn deflate_unstable<const LD: usize>(
+    n: usize,
+    h: &mut MatMut<'_, LD>,
+    z: &mut MatMut<'_, LD>,
+    groups: &[ShiftGroup],
+    sweeps: &mut u32,
+) -> Result<(usize, f64), ()> {
+    let (mut rows, mut min_real) = (n, f64::INFINITY);
+    for g in groups {
+        let (top, re) = deflate_group(n, h, z, rows, g.shifts, g.size, sweeps)?;
+        rows = top;
+        min_real = min_real.min(re);
+    }
+    Ok((rows, min_real))
+}
+
+/// Deflates the `size` eigenvalues `shifts` (Re > 0) at the bottom of the leading `rows` rows
+/// of `h` (rows − size..rows); returns rows − size and the smallest real part of the block.
+fn deflate_group<const LD: usize>(
+    n: usize,
+    h: &mut MatMut<'_, LD>,
+    z: &mut MatMut<'_, LD>,
+    rows: usize,
+    shifts: [f64; 4],
+    size: usize,
+    sweeps: &mut u32,
+) -> Result<(usize, f64), ()> {
+    let (Some(i), Some(top)) = (rows.checked_sub(1), rows.checked_sub(size)) else { return Err(()) };
+    for sweep in 0..=MAX_SWEEPS_PER_SHIFT {
+        // The active block l..=i ends above the lowest negligible subdiagonal entry.
+        let mut l = i;
+        while l > 0 && !negligible_subdiagonal(n, h.rb(), l) {
+            l -= 1;
+        }
+        if l > 0 {
+            h[(l, l - 1)] = 0.0;
+        }
+        if l == top {
+            break;
+        }
+        if l > top || i < l + 2 || sweep == MAX_SWEEPS_PER_SHIFT {
+            return Err(());
+        }
+        francis_sweep(n, h, Some(&mut *z), [l, i, l, i], shifts);
+        *sweeps += 1;
+    }
+    // The deflated block must hold eigenvalues with Re > 0.
+    let min_real = if size == 1 {
+        h[(i, i)]
+    } else {
+        let r = lanv2(h[(top, top)], h[(top, i)], h[(i, top)], h[(i, i)]);
+        r.a.min(r.d)
+    };
+    if min_real > 0.0 {
+        Ok((top, min_real))
+    } else {
+        Err(())
     }
 }
 

@@ -5,7 +5,7 @@ use super::dense::{self, MatMut, MatRef};
 use super::lyapunov::{KroneckerLu, LyapunovWork};
 use super::newton::{self, Counters, Equation, NewtonWork, ResidualWork};
 use super::schur;
-use super::{RiccatiError, RiccatiReport, RiccatiSettings, SolvePath, Stage, Unstable};
+use super::{RiccatiError, RiccatiReport, RiccatiSettings, SchurOrdering, SolvePath, Stage, Unstable};
 
 /// Stack storage of one solve of order NS: eight NS×NS blocks and four vectors.
 /// The MS×MS Hamiltonian and its Schur vectors (MS = 2·NS) live on the cold path's own stack
@@ -477,36 +477,24 @@ fn cold<const NS: usize, const MS: usize>(
         build_hamiltonian(n, a, s, q, e, &mut h);
     }
     let hnorm = dense::frobenius(nn, nn, h.rb());
-    schur::hessenberg(nn, &mut h, Some(&mut z));
-    schur::hqr(nn, &mut h, Some(&mut z), true, &mut counters.sweeps)
-        .map_err(|()| RiccatiError::NoConvergence { stage: Stage::HamiltonianQr })?;
-
-    // The spectrum: exactly n eigenvalues in Re < 0, none within the tolerance of the axis.
     let tolerance = settings.imaginary_axis_tol * hnorm;
-    let (mut stable, mut min_abs_real) = (0usize, f64::INFINITY);
-    for i in 0..nn {
-        let re = h[(i, i)];
-        if re < 0.0 {
-            stable += 1;
+    schur::hessenberg(nn, &mut h, Some(&mut z));
+    // The stable invariant subspace, in the leading n columns of z.
+    let fast = match settings.ordering {
+        SchurOrdering::Shifts => order_by_shifts(n, &mut h, &mut z, tolerance, &mut counters),
+        SchurOrdering::Swaps => None,
+    };
+    let min_abs_real = match fast {
+        Some(m) => m,
+        None => {
+            if settings.ordering == SchurOrdering::Shifts {
+                build_hamiltonian(n, a, s, q, e, &mut h);
+                schur::hessenberg(nn, &mut h, Some(&mut z));
+            }
+            order_by_swaps(n, &mut h, &mut z, tolerance, &mut counters)?
         }
-        min_abs_real = min_abs_real.min(re.abs());
-    }
-    let unstable = |cause| RiccatiError::NoStabilizingSolution { cause, stable, order: n, min_abs_real, tolerance };
-    if !(min_abs_real > tolerance) {
-        return Err(unstable(Unstable::NearImaginaryAxis));
-    }
-    if stable != n {
-        return Err(unstable(Unstable::EigenvalueCount));
-    }
-    match schur::reorder_stable(nn, &mut h, &mut z) {
-        Ok(k) if k == n => {}
-        _ => return Err(unstable(Unstable::SwapRejected)),
-    }
-    for i in 0..nn {
-        if (i < n) != (h[(i, i)] < 0.0) {
-            return Err(unstable(Unstable::SwapRejected));
-        }
-    }
+    };
+    let stable = n;
     let imaginary_axis_distance = min_abs_real / hnorm.max(f64::MIN_POSITIVE);
 
     // P' = U21 U11⁻¹: solve U11ᵀ [P'ᵀ, W] = [U21ᵀ, I], so W = U11⁻ᵀ and ‖U11⁻¹‖₁ = ‖W‖_∞.
@@ -609,6 +597,79 @@ fn cold<const NS: usize, const MS: usize>(
         rcond,
         imaginary_axis_distance,
     })
+}
+
+/// The ordering by shifts ([`schur::deflate_unstable`]) on the Hessenberg form (h, z) of the
+/// 2n×2n Hamiltonian, the shifts estimated from its characteristic polynomial. Returns the
+/// smallest real part of the n deflated eigenvalues (by the symmetry of the spectrum, its
+/// distance from the axis; the stable block's own spectrum is the closed loop's, certified
+/// with the solution), or `None` — with h and z spoiled — when a step fails or that distance
+/// is within `tolerance`: the QR iteration then starts again and classifies the failure.
+fn order_by_shifts<const MS: usize>(
+    n: usize,
+    h: &mut MatMut<'_, MS>,
+    z: &mut MatMut<'_, MS>,
+    tolerance: f64,
+    counters: &mut Counters,
+) -> Option<f64> {
+    let nn = 2 * n;
+    let mut coef = [[0.0f64; MS]; MS];
+    schur::hessenberg_charpoly(nn, h.rb(), &mut coef);
+    let mut work_buf = [[0.0f64; MS]; MS];
+    let mut work = MatMut::new(&mut work_buf);
+    let mut groups = [schur::ShiftGroup::default(); MS];
+    let len = schur::hamiltonian_shifts(n, coef.get(nn.checked_sub(1)?)?, &mut work, &mut groups, &mut counters.sweeps)
+        .ok()?;
+    let groups = groups.get(..len)?;
+    if groups.iter().map(|g| g.size).sum::<usize>() != n {
+        return None;
+    }
+    let (rows, min_unstable) = schur::deflate_unstable(nn, h, z, groups, &mut counters.sweeps).ok()?;
+    if rows != n {
+        return None;
+    }
+    (min_unstable > tolerance).then_some(min_unstable)
+}
+
+/// The ordering by swaps: the real Schur form of the Hessenberg (h, z) by the QR iteration,
+/// its spectrum checked (exactly n eigenvalues in Re < 0, none within `tolerance` of the
+/// axis), then the stable ones moved to the top ([`schur::reorder_stable`]). Returns
+/// min |Re λ|.
+fn order_by_swaps<const MS: usize>(
+    n: usize,
+    h: &mut MatMut<'_, MS>,
+    z: &mut MatMut<'_, MS>,
+    tolerance: f64,
+    counters: &mut Counters,
+) -> Result<f64, RiccatiError> {
+    let nn = 2 * n;
+    schur::hqr(nn, h, Some(&mut *z), true, &mut counters.sweeps)
+        .map_err(|()| RiccatiError::NoConvergence { stage: Stage::HamiltonianQr })?;
+    let (mut stable, mut min_abs_real) = (0usize, f64::INFINITY);
+    for i in 0..nn {
+        let re = h[(i, i)];
+        if re < 0.0 {
+            stable += 1;
+        }
+        min_abs_real = min_abs_real.min(re.abs());
+    }
+    let unstable = |cause| RiccatiError::NoStabilizingSolution { cause, stable, order: n, min_abs_real, tolerance };
+    if !(min_abs_real > tolerance) {
+        return Err(unstable(Unstable::NearImaginaryAxis));
+    }
+    if stable != n {
+        return Err(unstable(Unstable::EigenvalueCount));
+    }
+    match schur::reorder_stable(nn, h, z) {
+        Ok(k) if k == n => {}
+        _ => return Err(unstable(Unstable::SwapRejected)),
+    }
+    for i in 0..nn {
+        if (i < n) != (h[(i, i)] < 0.0) {
+            return Err(unstable(Unstable::SwapRejected));
+        }
+    }
+    Ok(min_abs_real)
 }
 
 /// H = [[A', −S'], [−Q', −A'ᵀ]] with A' = E⁻¹AE, S' = E⁻¹SE⁻¹, Q' = EQE (E = diag(e)).

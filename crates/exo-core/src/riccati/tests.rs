@@ -638,3 +638,63 @@ fn unbalanced_weights_are_solved_in_a_balanced_frame() {
         assert!(r.residual <= 1e-15, "e = {e}: {r:?}");
     }
 }
+
+#[test]
+fn characteristic_polynomial_of_a_hessenberg_matrix() {
+    let mut rng = Lcg(5);
+    for _ in 0..50 {
+        let mut h: SMatrix<f64, 7, 7> = rng.matrix(2.0);
+        for j in 0..7 {
+            for i in j + 2..7 {
+                h[(i, j)] = 0.0;
+            }
+        }
+        let mut coef = [[0.0; 7]; 7];
+        schur::hessenberg_charpoly(7, MatRef::new(&h.data.0), &mut coef);
+        for x in [0.0, 0.37, -1.9, 3.3] {
+            let p = coef[6].iter().rev().fold(1.0, |acc, c| acc * x + c);
+            let det = (SMatrix::<f64, 7, 7>::identity() * x - h).determinant();
+            let scale = (SMatrix::<f64, 7, 7>::identity() * x.abs() + h.abs()).determinant().abs().max(1.0);
+            assert!((p - det).abs() <= 1e-12 * scale, "x = {x}: {p} against {det}");
+        }
+    }
+}
+
+/// The ordering by shifts (the default) and by swaps give the same solution, and the shifts
+/// take fewer QR sweeps (so they did not fall back).
+#[test]
+fn orderings_by_shifts_and_by_swaps_agree() {
+    let mut rng = Lcg(41);
+    let l = Mat4::identity();
+    let by = |ordering| RiccatiSettings { ordering, ..RiccatiSettings::default() };
+    let (mut compared, mut fewer) = (0, 0);
+    for trial in 0..300 {
+        let (a, b) = if trial % 2 == 0 {
+            exo_linearization(&Vec4::new(rng.next(), 3.0 * rng.next(), 1.0 + rng.next(), 3.0 * rng.next()))
+        } else {
+            (rng.matrix(1.0 + 9.0 * (trial % 3) as f64), rng.matrix(1.0))
+        };
+        let qd = 10f64.powf(2.0 + 2.0 * rng.next());
+        let q = Mat4::from_diagonal(&Vec4::new(qd, 1.0, qd, 1.0));
+        let rho = 5.0 + 10.0 * (rng.next() + 1.0);
+        let shifts = solve_hinf(&a, &b, &q, 0.01, rho, &l, None, &by(SchurOrdering::Shifts));
+        let swaps = solve_hinf(&a, &b, &q, 0.01, rho, &l, None, &by(SchurOrdering::Swaps));
+        match (shifts, swaps) {
+            (Ok(x), Ok(y)) => {
+                compared += 1;
+                assert!(
+                    (x.p - y.p).norm() <= 1e-12 * y.p.norm(),
+                    "trial {trial}: {:e}",
+                    (x.p - y.p).norm() / y.p.norm()
+                );
+                if x.report.qr_sweeps < y.report.qr_sweeps {
+                    fewer += 1;
+                }
+            }
+            (Err(x), Err(y)) => assert_eq!(x, y, "trial {trial}"),
+            (x, y) => panic!("trial {trial}: {x:?} against {y:?}"),
+        }
+    }
+    assert!(compared >= 200, "{compared}");
+    assert!(fewer * 10 >= compared * 9, "fewer sweeps in only {fewer} of {compared}");
+}
