@@ -448,6 +448,8 @@ fn warm<const NS: usize, const MS: usize>(
 }
 
 /// The ordered Schur method (Laub 1979), then the optional Newton refinement and the checks.
+/// A solution from the ordering by shifts that fails a check is computed again with the
+/// ordering by swaps, so that the default ordering never refuses what the swaps solve.
 fn cold<const NS: usize, const MS: usize>(
     eq: &Equation<'_, NS>,
     p: &mut MatMut<'_, NS>,
@@ -455,6 +457,28 @@ fn cold<const NS: usize, const MS: usize>(
     settings: &RiccatiSettings,
     mut counters: Counters,
     after_warm: bool,
+) -> Result<RiccatiReport, RiccatiError> {
+    let mut by_shifts = false;
+    match schur_method(eq, p, work, settings, settings.ordering, &mut counters, after_warm, &mut by_shifts) {
+        Err(_) if by_shifts => {
+            schur_method(eq, p, work, settings, SchurOrdering::Swaps, &mut counters, after_warm, &mut by_shifts)
+        }
+        result => result,
+    }
+}
+
+/// [`cold`] with the given ordering (by shifts falling back to swaps when the ordering itself
+/// fails); sets `by_shifts` when the ordering by shifts gave the subspace.
+#[allow(clippy::too_many_arguments)]
+fn schur_method<const NS: usize, const MS: usize>(
+    eq: &Equation<'_, NS>,
+    p: &mut MatMut<'_, NS>,
+    work: &mut Workspace<NS, MS>,
+    settings: &RiccatiSettings,
+    ordering: SchurOrdering,
+    counters: &mut Counters,
+    after_warm: bool,
+    by_shifts: &mut bool,
 ) -> Result<RiccatiReport, RiccatiError> {
     let n = NS;
     let nn = 2 * n;
@@ -480,18 +504,19 @@ fn cold<const NS: usize, const MS: usize>(
     let tolerance = settings.imaginary_axis_tol * hnorm;
     schur::hessenberg(nn, &mut h, Some(&mut z));
     // The stable invariant subspace, in the leading n columns of z.
-    let fast = match settings.ordering {
-        SchurOrdering::Shifts => order_by_shifts(n, &mut h, &mut z, tolerance, &mut counters),
+    let fast = match ordering {
+        SchurOrdering::Shifts => order_by_shifts(n, &mut h, &mut z, tolerance, counters),
         SchurOrdering::Swaps => None,
     };
+    *by_shifts = fast.is_some();
     let min_abs_real = match fast {
         Some(m) => m,
         None => {
-            if settings.ordering == SchurOrdering::Shifts {
+            if ordering == SchurOrdering::Shifts {
                 build_hamiltonian(n, a, s, q, e, &mut h);
                 schur::hessenberg(nn, &mut h, Some(&mut z));
             }
-            order_by_swaps(n, &mut h, &mut z, tolerance, &mut counters)?
+            order_by_swaps(n, &mut h, &mut z, tolerance, counters)?
         }
     };
     let stable = n;
@@ -552,7 +577,7 @@ fn cold<const NS: usize, const MS: usize>(
         // level is mostly rounding noise), kept when it lowers that accurate residual.
         dense::copy(n, n, p.rb(), &mut spare);
         let before = newton::residual_norm_accurate(eq, p.rb(), &mut nw.res.r, &mut nw.delta, &mut nw.lyap.t);
-        let stepped = newton::step(p, &mut nw, false, &mut counters).is_ok();
+        let stepped = newton::step(p, &mut nw, false, counters).is_ok();
         if stepped {
             let after = newton::residual_norm_accurate(eq, p.rb(), &mut nw.res.r, &mut nw.delta, &mut nw.lyap.t);
             refined = after < before;
@@ -566,7 +591,7 @@ fn cold<const NS: usize, const MS: usize>(
         return Err(RiccatiError::IllConditioned { rcond, residual });
     }
     let NewtonWork { res, delta, .. } = &mut nw;
-    let ok = accept(n, p.rb(), res.ac.rb(), &mut spare, delta, d1, d3, settings, &mut counters)?;
+    let ok = accept(n, p.rb(), res.ac.rb(), &mut spare, delta, d1, d3, settings, counters)?;
     let (max_real, lo, hi) = (ok.max_real, ok.lo, ok.hi);
     if !ok.hurwitz {
         return Err(RiccatiError::NoStabilizingSolution {
