@@ -208,10 +208,15 @@ def build_problems():
 
 
 @pytest.fixture(scope="module")
-def results():
+def problems():
+    return build_problems()
+
+
+@pytest.fixture(scope="module")
+def results(problems):
     """Solve every problem with exohinf, SciPy and slycot; collect per-class statistics."""
     stats = {}
-    for prob in build_problems():
+    for prob in problems:
         cls, kind, A, B, Q = prob[:5]
         if kind == "lqr":
             R = prob[5]
@@ -335,6 +340,43 @@ def test_literal_1e9_agreement_on_ill_conditioned_classes(results):
 
 
 # --- published examples -----------------------------------------------------------------------
+
+
+# Largest relative difference between the two orderings of the Schur form, per class of the
+# H∞ validation problems (measured: 0 on the well-conditioned ones, where the refinement lands
+# both on the same rounded P; 1.2e-11 at 1.001 ρ_min; 6.9e-10 on badly scaled data, inside
+# their conditioning: SciPy's own error there reaches 2.7e-7).
+ORDERINGS_AGREE = {"hinf": 1e-12, "exoskeleton": 1e-12, "hinf_near_rho_min": 1e-10, "badly_conditioned_hinf": 1e-8}
+
+
+def test_orderings_by_shifts_and_by_swaps_agree(problems):
+    """The default ordering (shifts) and Laub's (swaps) solve the same H∞ problems to the same P,
+    and refuse the same ones with the same reason."""
+    worst = {}
+    for cls, kind, A, B, Q, *weights in problems:
+        if kind != "hinf":
+            continue
+        out = []
+        for ordering in ("shifts", "swaps"):
+            try:
+                out.append(exohinf.hinf_care_report(A, B, Q, *weights, ordering=ordering, spectra=False)[0])
+            except exohinf.RiccatiError as e:
+                out.append(e.reason)
+        shifts, swaps = out
+        if isinstance(swaps, str) or isinstance(shifts, str):
+            assert shifts == swaps, (cls, shifts, swaps)
+            continue
+        worst[cls] = max(worst.get(cls, 0.0), rel(shifts, swaps))
+    print("\nshifts vs swaps, max relative difference:", {c: f"{v:.1e}" for c, v in worst.items()})
+    assert set(worst) == set(ORDERINGS_AGREE)
+    for cls, bound in ORDERINGS_AGREE.items():
+        assert worst[cls] <= bound, (cls, worst[cls])
+
+
+def test_an_unknown_ordering_is_a_parameter_error():
+    A, B = EXO.jacobians(np.zeros(4), np.zeros(2))
+    with pytest.raises(exohinf.ParameterError, match="ordering"):
+        exohinf.hinf_care_report(A, B, np.eye(4), 0.01, 8.0, ordering="qz")
 
 
 def test_slicot_sb02md_documentation_example():

@@ -534,8 +534,13 @@ def hinf_care_report(
     refine: bool = True,
     balance: bool = False,
     spectra: bool = True,
+    ordering: str = "shifts",
 ) -> tuple[npt.NDArray[np.float64], RiccatiReport]:
-    """As hinf_care, returning (P, report); refine/balance/spectra are the solver settings."""
+    """As hinf_care, returning (P, report); refine/balance/spectra are the solver settings;
+    ordering is how the Schur method orders the Hamiltonian's Schur form: "shifts" (the default:
+    the unstable eigenvalues deflated by QR sweeps with them as shifts, falling back to swaps)
+    or "swaps" (the Bai–Demmel reordering of the real Schur form). Raises ParameterError for
+    another ordering."""
 
 def rho_min(
     A: npt.ArrayLike, B: npt.ArrayLike, Q: npt.ArrayLike, r: float, L: npt.ArrayLike | None = None, rtol: float = 1e-6

@@ -7,7 +7,9 @@
 //! here and raise `InputError`; r, ρ and rtol outside their ranges raise `ParameterError`; a
 //! solver failure raises `RiccatiError(message, reason)` with `.reason` the status name.
 
-use exo_core::riccati::{self, RhoSearch, RiccatiError, RiccatiReport, RiccatiSettings, MAX_DYN_INPUTS, MAX_DYN_ORDER};
+use exo_core::riccati::{
+    self, RhoSearch, RiccatiError, RiccatiReport, RiccatiSettings, SchurOrdering, MAX_DYN_INPUTS, MAX_DYN_ORDER,
+};
 use numpy::PyArray2;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -357,9 +359,10 @@ fn hinf_care<'py>(
 }
 
 /// As `hinf_care`, returning `(P, report)`; `refine`, `balance` and `spectra` are the solver
-/// settings of the same names (see `RiccatiReport` for the fields).
+/// settings of the same names (see `RiccatiReport` for the fields), `ordering` the Schur
+/// method's: "shifts" (default) or "swaps".
 #[pyfunction]
-#[pyo3(signature = (A, B, Q, r, rho, L = None, *, warm_start = None, refine = true, balance = false, spectra = true))]
+#[pyo3(signature = (A, B, Q, r, rho, L = None, *, warm_start = None, refine = true, balance = false, spectra = true, ordering = "shifts"))]
 #[allow(non_snake_case, clippy::too_many_arguments)]
 fn hinf_care_report<'py>(
     py: Python<'py>,
@@ -373,8 +376,17 @@ fn hinf_care_report<'py>(
     refine: bool,
     balance: bool,
     spectra: bool,
+    ordering: &str,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, PyRiccatiReport)> {
-    let (p, report) = hinf_solve(py, A, B, Q, r, rho, L, warm_start, settings_with(refine, balance, spectra))?;
+    let ordering = match ordering {
+        "shifts" => SchurOrdering::Shifts,
+        "swaps" => SchurOrdering::Swaps,
+        other => {
+            return Err(error(Kind::Parameter, format!("ordering must be \"shifts\" or \"swaps\", got {other:?}")))
+        }
+    };
+    let settings = RiccatiSettings { ordering, ..settings_with(refine, balance, spectra) };
+    let (p, report) = hinf_solve(py, A, B, Q, r, rho, L, warm_start, settings)?;
     Ok((p, PyRiccatiReport(report)))
 }
 
