@@ -520,23 +520,21 @@ pub(crate) fn hqr<const LD: usize>(
 /// p_k(x) = (x − h_kk) p_{k−1}(x) − Σ_{i<k} h_ik (h_{i+1,i} ⋯ h_{k,k−1}) p_{i−1}(x).
 /// `coef[k−1][j]` holds the coefficient of x^j in p_k (j < k; p_k is monic); the answer is row m−1.
 pub(crate) fn hessenberg_charpoly<const LD: usize>(m: usize, h: MatRef<'_, LD>, coef: &mut [[f64; LD]; LD]) {
-    /// Coefficients of x^0..x^(d−1) of p_d (row d − 1 of `coef`; p₀ has none).
-    fn lower<const LD: usize>(coef: &[[f64; LD]; LD], d: usize) -> &[f64] {
-        d.checked_sub(1).and_then(|r| coef.get(r)).and_then(|row| row.get(..d)).unwrap_or(&[])
-    }
     for k in 1..=m.min(LD) {
-        let mut row = [0.0f64; LD];
+        // Rows of p_1 … p_{k−1} above, p_k's row below.
+        let Some((done, rest)) = coef.split_at_mut_checked(k - 1) else { return };
+        let Some(row) = rest.first_mut() else { return };
+        *row = [0.0; LD];
         // (x − h_kk) p_{k−1}: x p_{k−1} shifts its coefficients up (its x^k is implicit), and
         // −h_kk p_{k−1} includes p_{k−1}'s leading 1 at x^(k−1).
         let hkk = h[(k - 1, k - 1)];
-        let prev = lower(coef, k - 1);
-        for (j, &c) in prev.iter().enumerate() {
-            if let Some(r) = row.get_mut(j + 1) {
+        if let Some(prev) = done.last() {
+            for (r, &c) in row.iter_mut().skip(1).zip(prev.iter().take(k - 1)) {
                 *r += c;
             }
-        }
-        for (r, &c) in row.iter_mut().zip(prev) {
-            *r -= hkk * c;
+            for (r, &c) in row.iter_mut().zip(prev.iter().take(k - 1)) {
+                *r -= hkk * c;
+            }
         }
         if let Some(r) = row.get_mut(k - 1) {
             *r -= hkk;
@@ -546,15 +544,14 @@ pub(crate) fn hessenberg_charpoly<const LD: usize>(m: usize, h: MatRef<'_, LD>, 
         for i in (1..k).rev() {
             prod *= h[(i, i - 1)];
             let w = h[(i - 1, k - 1)] * prod;
-            for (r, &c) in row.iter_mut().zip(lower(coef, i - 1)) {
-                *r -= w * c;
-            }
             if let Some(r) = row.get_mut(i - 1) {
                 *r -= w;
             }
-        }
-        if let Some(out) = coef.get_mut(k - 1) {
-            *out = row;
+            if let Some(lower) = i.checked_sub(2).and_then(|r| done.get(r)) {
+                for (r, &c) in row.iter_mut().zip(lower.iter().take(i - 1)) {
+                    *r -= w * c;
+                }
+            }
         }
     }
 }
