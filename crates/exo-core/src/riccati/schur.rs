@@ -561,18 +561,16 @@ const MAX_SWEEPS_PER_SHIFT: usize = 4;
 
 /// Estimates of a 2m×2m Hamiltonian's eigenvalues with Re λ > 0, as the shifts of
 /// [`deflate_unstable`]'s sweeps: its characteristic polynomial is even, p(x) = q(x²) with q of
-/// degree m, so λ = √μ over the roots μ of q — found as the eigenvalues of q's companion matrix
-/// (m×m, in `work`) after the change of variable μ = σν (σ a power of two near the geometric
-/// mean of |μ|) that keeps its entries near unity. `coef` is [`hessenberg_charpoly`]'s of the
-/// Hessenberg form of H. Writes the groups of shifts into `groups`, returns how many;
-/// `Err(())` if a root μ is real and ≤ 0 (λ on the imaginary axis), the iteration fails or a
-/// value is not finite.
+/// degree m, so λ = √μ over the roots μ of q — found by Laguerre's method
+/// ([`roots::polynomial_roots`](super::roots::polynomial_roots)) after the change of variable
+/// μ = σν (σ a power of two near the geometric mean of |μ|) that keeps the coefficients near
+/// unity. `coef` is [`hessenberg_charpoly`]'s of the Hessenberg form of H. Writes the groups of
+/// shifts into `groups`, returns how many; `Err(())` if a root μ is real and ≤ 0 (λ on the
+/// imaginary axis), the root finder fails or a value is not finite.
 pub(crate) fn hamiltonian_shifts<const LD: usize>(
     m: usize,
     coef: &[f64],
-    work: &mut MatMut<'_, LD>,
     groups: &mut [ShiftGroup; LD],
-    sweeps: &mut u32,
 ) -> Result<usize, ()> {
     let m = m.min(LD);
     let c0 = coef.first().copied().unwrap_or(0.0).abs();
@@ -580,33 +578,31 @@ pub(crate) fn hamiltonian_shifts<const LD: usize>(
         return Err(());
     }
     let sigma = libm::exp2(libm::round(libm::log2(c0) / m as f64));
-    // q(σν)/σ^m = ν^m + Σ_j (c_2j / σ^(m−j)) ν^j; companion in upper Hessenberg form.
-    for j in 0..m {
-        for i in 0..m {
-            work[(i, j)] = if i == j + 1 { 1.0 } else { 0.0 };
-        }
-    }
+    // q(σν)/σ^m = ν^m + Σ_j (c_2j / σ^(m−j)) ν^j.
+    let mut low = [0.0f64; LD];
     let mut scale = 1.0;
     for j in (0..m).rev() {
         scale /= sigma;
-        work[(0, m - 1 - j)] = -coef.get(2 * j).copied().unwrap_or(f64::NAN) * scale;
+        if let Some(l) = low.get_mut(j) {
+            *l = coef.get(2 * j).copied().unwrap_or(f64::NAN) * scale;
+        }
     }
-    if !(0..m).all(|j| work[(0, j)].is_finite()) {
+    if !low.iter().all(|c| c.is_finite()) {
         return Err(());
     }
-    hqr(m, work, None, false, sweeps)?;
+    let mut found = [super::roots::Root::default(); LD];
+    let count = super::roots::polynomial_roots(m, &low, &mut found)?;
     // Complex pairs are groups as they come; the real roots are sorted and paired neighbour
     // with neighbour (a last one alone). The groups go smallest magnitude first, to the very
     // bottom: on graded Hamiltonians (badly scaled data) the opposite order cost up to three
     // digits of the solution where this one matches the ordering by swaps (tests/test_riccati.py).
     let mut reals = [0.0f64; LD];
     let (mut len, mut nreal) = (0usize, 0usize);
-    let mut k = 0;
-    while k < m {
-        let a = sigma * work[(k, k)];
-        if k + 1 < m && work[(k + 1, k)] != 0.0 {
+    for root in found.iter().take(count) {
+        let a = sigma * root.re;
+        if root.im != 0.0 {
             // μ = a ± ib → λ = α ± iβ, α = √((|μ| + a)/2), β = b/(2α).
-            let b = sigma * crate::float::sqrt(work[(k, k + 1)].abs()) * crate::float::sqrt(work[(k + 1, k)].abs());
+            let b = sigma * root.im;
             let alpha = crate::float::sqrt(0.5 * (hypot(a, b) + a));
             let beta = b / (2.0 * alpha);
             if !(alpha > 0.0 && beta.is_finite()) {
@@ -616,7 +612,6 @@ pub(crate) fn hamiltonian_shifts<const LD: usize>(
                 *g = ShiftGroup { shifts: [alpha, beta, alpha, -beta], size: 2 };
                 len += 1;
             }
-            k += 2;
             continue;
         }
         if !(a > 0.0) {
@@ -626,7 +621,6 @@ pub(crate) fn hamiltonian_shifts<const LD: usize>(
             *r = crate::float::sqrt(a);
             nreal += 1;
         }
-        k += 1;
     }
     let reals = reals.get_mut(..nreal).unwrap_or_default();
     reals.sort_unstable_by(|x, y| y.total_cmp(x));

@@ -640,11 +640,8 @@ fn order_by_shifts<const MS: usize>(
     let nn = 2 * n;
     let mut coef = [[0.0f64; MS]; MS];
     schur::hessenberg_charpoly(nn, h.rb(), &mut coef);
-    let mut work_buf = [[0.0f64; MS]; MS];
-    let mut work = MatMut::new(&mut work_buf);
     let mut groups = [schur::ShiftGroup::default(); MS];
-    let len = schur::hamiltonian_shifts(n, coef.get(nn.checked_sub(1)?)?, &mut work, &mut groups, &mut counters.sweeps)
-        .ok()?;
+    let len = schur::hamiltonian_shifts(n, coef.get(nn.checked_sub(1)?)?, &mut groups).ok()?;
     let groups = groups.get(..len)?;
     if groups.iter().map(|g| g.size).sum::<usize>() != n {
         return None;

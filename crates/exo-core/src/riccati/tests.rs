@@ -698,3 +698,61 @@ fn orderings_by_shifts_and_by_swaps_agree() {
     assert!(compared >= 200, "{compared}");
     assert!(fewer * 10 >= compared * 9, "fewer sweeps in only {fewer} of {compared}");
 }
+
+/// Laguerre's roots against the roots a random real polynomial of degree 1–8 was built from
+/// (real roots and complex pairs, magnitudes over 1e±2).
+#[test]
+fn polynomial_roots_recover_the_roots_a_polynomial_was_built_from() {
+    use super::roots::{polynomial_roots, Root};
+    let mut rng = Lcg(23);
+    let mut worst = 0.0f64;
+    for trial in 0..400 {
+        let deg = 1 + trial % 8;
+        let mut roots: Vec<Complex<f64>> = Vec::new();
+        while roots.len() < deg {
+            let mag = 10f64.powf(2.0 * rng.next());
+            if roots.len() + 2 <= deg && rng.next() > 0.0 {
+                let z = Complex::new(mag * rng.next(), mag * rng.next().abs().max(0.05));
+                roots.push(z);
+                roots.push(z.conj());
+            } else {
+                roots.push(Complex::new(mag * rng.next(), 0.0));
+            }
+        }
+        let mut poly = vec![Complex::new(1.0, 0.0)];
+        for r in &roots {
+            let mut next = vec![Complex::new(0.0, 0.0); poly.len() + 1];
+            for (k, c) in poly.iter().enumerate() {
+                next[k + 1] += *c;
+                next[k] -= *c * r;
+            }
+            poly = next;
+        }
+        let mut low = [0.0f64; 8];
+        for j in 0..deg {
+            low[j] = poly[j].re;
+        }
+        let mut out = [Root::default(); 8];
+        let count = ok(polynomial_roots(deg, &low, &mut out));
+        let mut ours = Vec::new();
+        for r in &out[..count] {
+            ours.push(Complex::new(r.re, r.im));
+            if r.im != 0.0 {
+                ours.push(Complex::new(r.re, -r.im));
+            }
+        }
+        assert_eq!(ours.len(), deg, "trial {trial}");
+        // Each root to its own scale, relative to the gap to its nearest neighbour.
+        for r in &roots {
+            let gap = roots.iter().filter(|o| *o != r).map(|o| cdist(o, r)).fold(f64::INFINITY, f64::min);
+            let d = ours.iter().map(|o| cdist(o, r)).fold(f64::INFINITY, f64::min);
+            let rel = d / cdist(r, &Complex::new(0.0, 0.0)).max(1e-300);
+            worst = worst.max(rel * (cdist(r, &Complex::new(0.0, 0.0)) / gap.min(cdist(r, &Complex::new(0.0, 0.0)))));
+            assert!(
+                d <= 1e-9 * cdist(r, &Complex::new(0.0, 0.0)).max(gap),
+                "trial {trial} (degree {deg}): root {r} found {d:e} off, ours {ours:?}"
+            );
+        }
+    }
+    std::println!("worst gap-scaled relative error {worst:e}");
+}
