@@ -448,8 +448,9 @@ fn warm<const NS: usize, const MS: usize>(
 }
 
 /// The ordered Schur method (Laub 1979), then the optional Newton refinement and the checks.
-/// A solution from the ordering by shifts that fails a check is computed again with the
-/// ordering by swaps, so that the default ordering never refuses what the swaps solve.
+/// When the ordering by shifts fails, or its solution fails a check, the method runs again with
+/// the ordering by swaps, whose answer (or error) stands: the default ordering never refuses
+/// what the swaps solve.
 fn cold<const NS: usize, const MS: usize>(
     eq: &Equation<'_, NS>,
     p: &mut MatMut<'_, NS>,
@@ -458,18 +459,15 @@ fn cold<const NS: usize, const MS: usize>(
     mut counters: Counters,
     after_warm: bool,
 ) -> Result<RiccatiReport, RiccatiError> {
-    let mut by_shifts = false;
-    match schur_method(eq, p, work, settings, settings.ordering, &mut counters, after_warm, &mut by_shifts) {
-        Err(_) if by_shifts => {
-            schur_method(eq, p, work, settings, SchurOrdering::Swaps, &mut counters, after_warm, &mut by_shifts)
-        }
-        result => result,
+    let mut run = |ordering| schur_method(eq, p, work, settings, ordering, &mut counters, after_warm);
+    match settings.ordering {
+        SchurOrdering::Shifts => run(SchurOrdering::Shifts).or_else(|_| run(SchurOrdering::Swaps)),
+        SchurOrdering::Swaps => run(SchurOrdering::Swaps),
     }
 }
 
-/// [`cold`] with the given ordering (by shifts falling back to swaps when the ordering itself
-/// fails); sets `by_shifts` when the ordering by shifts gave the subspace.
-#[allow(clippy::too_many_arguments)]
+/// [`cold`] with one ordering. A failed ordering by shifts is reported as `NoConvergence` of
+/// the Hamiltonian stage, which [`cold`] never returns: it runs the swaps instead.
 fn schur_method<const NS: usize, const MS: usize>(
     eq: &Equation<'_, NS>,
     p: &mut MatMut<'_, NS>,
@@ -478,7 +476,6 @@ fn schur_method<const NS: usize, const MS: usize>(
     ordering: SchurOrdering,
     counters: &mut Counters,
     after_warm: bool,
-    by_shifts: &mut bool,
 ) -> Result<RiccatiReport, RiccatiError> {
     let n = NS;
     let nn = 2 * n;
@@ -504,20 +501,10 @@ fn schur_method<const NS: usize, const MS: usize>(
     let tolerance = settings.imaginary_axis_tol * hnorm;
     schur::hessenberg(nn, &mut h, Some(&mut z));
     // The stable invariant subspace, in the leading n columns of z.
-    let fast = match ordering {
-        SchurOrdering::Shifts => order_by_shifts(n, &mut h, &mut z, tolerance, counters),
-        SchurOrdering::Swaps => None,
-    };
-    *by_shifts = fast.is_some();
-    let min_abs_real = match fast {
-        Some(m) => m,
-        None => {
-            if ordering == SchurOrdering::Shifts {
-                build_hamiltonian(n, a, s, q, e, &mut h);
-                schur::hessenberg(nn, &mut h, Some(&mut z));
-            }
-            order_by_swaps(n, &mut h, &mut z, tolerance, counters)?
-        }
+    let min_abs_real = match ordering {
+        SchurOrdering::Shifts => order_by_shifts(n, &mut h, &mut z, tolerance, counters)
+            .ok_or(RiccatiError::NoConvergence { stage: Stage::HamiltonianQr })?,
+        SchurOrdering::Swaps => order_by_swaps(n, &mut h, &mut z, tolerance, counters)?,
     };
     let stable = n;
     let imaginary_axis_distance = min_abs_real / hnorm.max(f64::MIN_POSITIVE);
@@ -628,8 +615,8 @@ fn schur_method<const NS: usize, const MS: usize>(
 /// 2n×2n Hamiltonian, the shifts estimated from its characteristic polynomial. Returns the
 /// smallest real part of the n deflated eigenvalues (by the symmetry of the spectrum, its
 /// distance from the axis; the stable block's own spectrum is the closed loop's, certified
-/// with the solution), or `None` — with h and z spoiled — when a step fails or that distance
-/// is within `tolerance`: the QR iteration then starts again and classifies the failure.
+/// with the solution), or `None` when a step fails or that distance is within `tolerance`:
+/// the ordering by swaps then starts again and classifies the failure.
 fn order_by_shifts<const MS: usize>(
     n: usize,
     h: &mut MatMut<'_, MS>,
@@ -643,9 +630,6 @@ fn order_by_shifts<const MS: usize>(
     let mut groups = [schur::ShiftGroup::default(); MS];
     let len = schur::hamiltonian_shifts(n, coef.get(nn.checked_sub(1)?)?, &mut groups).ok()?;
     let groups = groups.get(..len)?;
-    if groups.iter().map(|g| g.size).sum::<usize>() != n {
-        return None;
-    }
     let (rows, min_unstable) = schur::deflate_unstable(nn, h, z, groups, &mut counters.sweeps).ok()?;
     if rows != n {
         return None;
