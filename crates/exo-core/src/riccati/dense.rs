@@ -318,6 +318,21 @@ pub(crate) fn gauss_solve<const LD: usize, const NB: usize>(
     b: &mut MatMut<'_, LD, NB>,
     nrhs: usize,
 ) -> Result<(), ()> {
+    // The whole arrays with constant orders (the loops unroll), any other size as it comes.
+    if n == LD && nrhs == NB {
+        eliminate_and_substitute(LD, a, b, NB)
+    } else {
+        eliminate_and_substitute(n, a, b, nrhs)
+    }
+}
+
+#[inline(always)]
+fn eliminate_and_substitute<const LD: usize, const NB: usize>(
+    n: usize,
+    a: &mut MatMut<'_, LD>,
+    b: &mut MatMut<'_, LD, NB>,
+    nrhs: usize,
+) -> Result<(), ()> {
     for k in 0..n {
         let mut p = k;
         let mut best = a[(k, k)].abs();

@@ -258,7 +258,9 @@ impl SolvePath {
 /// What a successful solve found (see the module doc for the residual's definition).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RiccatiReport {
-    /// ‖AᵀP + PA + Q − PSP‖_F / max(‖ |Q| + |Aᵀ||P| + |P||A| + |P||S||P| ‖_F, MIN_POSITIVE).
+    /// ‖AᵀP + PA + Q − PSP‖_F / max(‖ |Q| + |Aᵀ||P| + |P||A| + |P||S||P| ‖_F, MIN_POSITIVE),
+    /// the numerator evaluated in double-double after a refinement step (and wherever the
+    /// warm path needed it), in double otherwise.
     pub residual: f64,
     /// Smallest eigenvalue of P (NaN with `spectra: false`).
     pub min_eig_p: f64,

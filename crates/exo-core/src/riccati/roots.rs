@@ -4,7 +4,8 @@
 //! stable), each polished on the undeflated polynomial before it is divided out — a complex
 //! root with its conjugate as one real quadratic factor.
 
-use nalgebra::{Complex, ComplexField};
+use super::dense::hypot;
+use nalgebra::Complex;
 
 /// Iterations per root before the search gives up.
 const MAX_ITERATIONS: usize = 80;
@@ -18,11 +19,31 @@ pub(crate) struct Root {
     pub im: f64,
 }
 
+/// |z|, by the plain formula inside the safe range ([`hypot`]).
+#[inline(always)]
+fn modulus(z: Complex<f64>) -> f64 {
+    hypot(z.re, z.im)
+}
+
+/// The principal square root √z (Re ≥ 0) in closed form, t = √((|a| + |z|)/2) and
+/// b/(2t): one square root more than |z| where the polar form needs atan2 and sin/cos.
+#[inline(always)]
+fn principal_sqrt(z: Complex<f64>) -> Complex<f64> {
+    let t = crate::float::sqrt(0.5 * (z.re.abs() + modulus(z)));
+    if t == 0.0 {
+        Complex::new(0.0, 0.0)
+    } else if z.re >= 0.0 {
+        Complex::new(t, z.im / (2.0 * t))
+    } else {
+        Complex::new(z.im.abs() / (2.0 * t), f64::copysign(t, z.im))
+    }
+}
+
 /// p(z) for the monic p of degree `deg` with lower coefficients `low` (p = z^deg + Σ low_j z^j),
 /// with p', p''/2 and the rounding bound of p (Horner's scheme with Σ |low_j||z|^j).
 fn horner(low: &[f64], z: Complex<f64>) -> (Complex<f64>, Complex<f64>, Complex<f64>, f64) {
     let (mut p, mut d1, mut d2) = (Complex::new(1.0, 0.0), Complex::new(0.0, 0.0), Complex::new(0.0, 0.0));
-    let az = z.modulus();
+    let az = modulus(z);
     let mut bound = 1.0;
     for &c in low.iter().rev() {
         d2 = d2 * z + d1;
@@ -39,19 +60,19 @@ fn laguerre(low: &[f64], mut z: Complex<f64>) -> Option<Complex<f64>> {
     let deg = low.len() as f64;
     for it in 1..=MAX_ITERATIONS {
         let (p, d1, d2, bound) = horner(low, z);
-        if p.modulus() <= f64::EPSILON * bound {
+        if modulus(p) <= f64::EPSILON * bound {
             return Some(z);
         }
         let g = d1 / p;
         let g2 = g * g;
         let h = g2 - d2 * (2.0 / p);
-        let sq = ((h * deg - g2) * (deg - 1.0)).sqrt();
+        let sq = principal_sqrt((h * deg - g2) * (deg - 1.0));
         let (gp, gm) = (g + sq, g - sq);
-        let den = if gp.modulus() >= gm.modulus() { gp } else { gm };
-        let dx = if den.modulus() > 0.0 {
+        let den = if gp.norm_sqr() >= gm.norm_sqr() { gp } else { gm };
+        let dx = if den.re != 0.0 || den.im != 0.0 {
             Complex::new(deg, 0.0) / den
         } else {
-            Complex::new(libm::cos(it as f64), libm::sin(it as f64)) * (1.0 + z.modulus())
+            Complex::new(libm::cos(it as f64), libm::sin(it as f64)) * (1.0 + modulus(z))
         };
         let next = z - dx;
         if next == z {

@@ -230,7 +230,18 @@ pub(crate) fn lanv2(a: f64, b: f64, c: f64, d: f64) -> Lanv2 {
 /// reflectors (LAPACK dgehd2); with `z`, sets z = Q (z is overwritten, not multiplied).
 /// The reflector vectors live below the subdiagonal of `h` while they are applied and are
 /// zeroed afterwards.
-pub(crate) fn hessenberg<const LD: usize>(n: usize, h: &mut MatMut<'_, LD>, mut z: Option<&mut MatMut<'_, LD>>) {
+pub(crate) fn hessenberg<const LD: usize>(n: usize, h: &mut MatMut<'_, LD>, z: Option<&mut MatMut<'_, LD>>) {
+    // The whole array (every fixed-size call) with the order a constant, so that the short
+    // loops unroll; any other order as it comes.
+    if n == LD {
+        reduce_to_hessenberg(LD, h, z);
+    } else {
+        reduce_to_hessenberg(n, h, z);
+    }
+}
+
+#[inline(always)]
+fn reduce_to_hessenberg<const LD: usize>(n: usize, h: &mut MatMut<'_, LD>, mut z: Option<&mut MatMut<'_, LD>>) {
     if let Some(z) = z.as_deref_mut() {
         for j in 0..n {
             for i in 0..n {
@@ -306,6 +317,22 @@ fn negligible_subdiagonal<const LD: usize>(n: usize, h: MatRef<'_, LD>, k: usize
 /// the block alone for its eigenvalues) and accumulated into `z`. The bulge starts at the
 /// lowest row m where two consecutive subdiagonal entries are small enough (dlahqr).
 fn francis_sweep<const LD: usize>(
+    n: usize,
+    h: &mut MatMut<'_, LD>,
+    z: Option<&mut MatMut<'_, LD>>,
+    window: [usize; 4],
+    shifts: [f64; 4],
+) {
+    // As in `hessenberg`: the order a constant for the whole array.
+    if n == LD {
+        sweep(LD, h, z, window, shifts);
+    } else {
+        sweep(n, h, z, window, shifts);
+    }
+}
+
+#[inline(always)]
+fn sweep<const LD: usize>(
     n: usize,
     h: &mut MatMut<'_, LD>,
     mut z: Option<&mut MatMut<'_, LD>>,
@@ -520,6 +547,16 @@ pub(crate) fn hqr<const LD: usize>(
 /// p_k(x) = (x − h_kk) p_{k−1}(x) − Σ_{i<k} h_ik (h_{i+1,i} ⋯ h_{k,k−1}) p_{i−1}(x).
 /// `coef[k−1][j]` holds the coefficient of x^j in p_k (j < k; p_k is monic); the answer is row m−1.
 pub(crate) fn hessenberg_charpoly<const LD: usize>(m: usize, h: MatRef<'_, LD>, coef: &mut [[f64; LD]; LD]) {
+    // As in `hessenberg`: the order a constant for the whole array.
+    if m == LD {
+        charpoly_recurrence(LD, h, coef);
+    } else {
+        charpoly_recurrence(m, h, coef);
+    }
+}
+
+#[inline(always)]
+fn charpoly_recurrence<const LD: usize>(m: usize, h: MatRef<'_, LD>, coef: &mut [[f64; LD]; LD]) {
     for k in 1..=m.min(LD) {
         // Rows of p_1 … p_{k−1} above, p_k's row below.
         let Some((done, rest)) = coef.split_at_mut_checked(k - 1) else { return };

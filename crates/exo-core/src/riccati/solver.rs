@@ -557,23 +557,32 @@ fn schur_method<const NS: usize, const MS: usize>(
     let [sp, ac, r, delta, t, u, w, mut spare] = blocks(small);
     let mut nw =
         NewtonWork { res: ResidualWork { sp, ac, r }, delta, lyap: LyapunovWork { t, u, w, lu: KroneckerLu::new() } };
-    let mut residual = newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t);
+    // The plain residual decides whether to refine only when a threshold asks for it.
+    let refine = settings.refine
+        && (settings.refine_above == 0.0
+            || newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t) > settings.refine_above);
     let mut refined = false;
-    if settings.refine && residual > settings.refine_above {
+    let residual = if refine {
         // One Newton step on the residual evaluated in double-double (the plain one at this
-        // level is mostly rounding noise), kept when it lowers that accurate residual.
+        // level is mostly rounding noise), kept when it lowers that accurate residual, which is
+        // the one reported.
         dense::copy(n, n, p.rb(), &mut spare);
-        let before = newton::residual_norm_accurate(eq, p.rb(), &mut nw.res.r, &mut nw.delta, &mut nw.lyap.t);
-        let stepped = newton::step(p, &mut nw, false, counters).is_ok();
-        if stepped {
-            let after = newton::residual_norm_accurate(eq, p.rb(), &mut nw.res.r, &mut nw.delta, &mut nw.lyap.t);
+        let before = newton::residual_accurate(eq, p.rb(), &mut nw.res, &mut nw.delta);
+        let mut after = f64::NAN;
+        if newton::step(p, &mut nw, false, counters).is_ok() {
+            after = newton::residual_accurate(eq, p.rb(), &mut nw.res, &mut nw.delta);
             refined = after < before;
         }
-        if !refined {
+        let norm = if refined {
+            after
+        } else {
             dense::copy(n, n, spare.rb(), p);
-        }
-        residual = newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t);
-    }
+            newton::residual_accurate(eq, p.rb(), &mut nw.res, &mut nw.delta)
+        };
+        norm / newton::scale(eq, p.rb(), &mut nw.delta, &mut nw.lyap.t).max(f64::MIN_POSITIVE)
+    } else {
+        newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t)
+    };
     if !(residual <= settings.max_residual) {
         return Err(RiccatiError::IllConditioned { rcond, residual });
     }
