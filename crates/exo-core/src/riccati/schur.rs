@@ -313,14 +313,15 @@ fn negligible_subdiagonal<const LD: usize>(n: usize, h: MatRef<'_, LD>, k: usize
 
 /// One implicit double-shift QR sweep on the active block l..=i of the Hessenberg `h`, with the
 /// shifts [re₁, im₁, re₂, im₂] (a real pair or a complex-conjugate pair); the reflectors are
-/// applied to the columns up to i2 and the rows from i1 (the whole matrix for the Schur form,
-/// the block alone for its eigenvalues) and accumulated into `z`. The bulge starts at the
-/// lowest row m where two consecutive subdiagonal entries are small enough (dlahqr).
+/// applied from the left to the columns up to i2 (the whole matrix for the Schur form, the
+/// block alone for its eigenvalues), from the right to all n rows, and accumulated into `z`.
+/// The bulge starts at the lowest row m where two consecutive subdiagonal entries are small
+/// enough (dlahqr).
 fn francis_sweep<const LD: usize>(
     n: usize,
     h: &mut MatMut<'_, LD>,
     z: Option<&mut MatMut<'_, LD>>,
-    window: [usize; 4],
+    window: [usize; 3],
     shifts: [f64; 4],
 ) {
     // As in `hessenberg`: the order a constant for the whole array.
@@ -336,7 +337,7 @@ fn sweep<const LD: usize>(
     n: usize,
     h: &mut MatMut<'_, LD>,
     mut z: Option<&mut MatMut<'_, LD>>,
-    [l, i, i1, i2]: [usize; 4],
+    [l, i, i2]: [usize; 3],
     [rt1r, rt1i, rt2r, rt2i]: [f64; 4],
 ) {
     // Look for two consecutive small subdiagonal elements.
@@ -385,18 +386,21 @@ fn sweep<const LD: usize>(
         } else if m > l {
             h[(k, k - 1)] *= 1.0 - t1;
         }
-        // (I − τ v vᵀ) with v = [1, v₂(, v₃)] on rows/columns k.. of H and on Z.
+        // (I − τ v vᵀ) with v = [1, v₂(, v₃)] on rows/columns k.. of H and on Z. From the
+        // right, all n rows of H: a loop of constant length where rows min(k + 3, i) + 1.. hold
+        // exact zeros in these columns (Hessenberg form, deflated blocks), which stay zeros,
+        // and rows above the active block belong to a coupling block no later sweep reads.
         if nr == 3 {
             let v = [1.0, v[1], v[2]];
             reflect_left(h, &v, t1, k, k, i2 + 1);
-            reflect_right(h, &v, t1, i1, (k + 3).min(i) + 1, k);
+            reflect_right(h, &v, t1, 0, n, k);
             if let Some(z) = z.as_deref_mut() {
                 reflect_right(z, &v, t1, 0, n, k);
             }
         } else if nr == 2 {
             let v = [1.0, v[1]];
             reflect_left(h, &v, t1, k, k, i2 + 1);
-            reflect_right(h, &v, t1, i1, i + 1, k);
+            reflect_right(h, &v, t1, 0, n, k);
             if let Some(z) = z.as_deref_mut() {
                 reflect_right(z, &v, t1, 0, n, k);
             }
@@ -507,7 +511,7 @@ pub(crate) fn hqr<const LD: usize>(
                     rt2i = 0.0;
                 }
             }
-            francis_sweep(n, h, z.as_deref_mut(), [l, i, i1, i2], [rt1r, rt1i, rt2r, rt2i]);
+            francis_sweep(n, h, z.as_deref_mut(), [l, i, i2], [rt1r, rt1i, rt2r, rt2i]);
             *sweeps += 1;
         }
         if !converged {
@@ -738,7 +742,7 @@ fn deflate_group<const LD: usize>(
         if l > top || i < l + 2 || sweep == MAX_SWEEPS_PER_SHIFT {
             return Err(());
         }
-        francis_sweep(n, h, Some(&mut *z), [l, i, l, i], shifts);
+        francis_sweep(n, h, Some(&mut *z), [l, i, i], shifts);
         *sweeps += 1;
     }
     // The deflated block must hold eigenvalues with Re > 0.
