@@ -11,36 +11,11 @@ use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use exo_core::riccati::{self, RiccatiSettings};
-use exo_core::types::{Mat4, Vec2, Vec4};
-use exo_core::{ExoParams, Exoskeleton};
 
-/// (A, S, Q) at the state x of a gait-like trajectory, the previous sample's P (1 ms earlier)
-/// and the extrapolation 2P(t − 1 ms) − P(t − 2 ms).
-fn problem() -> (Mat4, Mat4, Mat4, Mat4, Mat4) {
-    let Ok(model) = Exoskeleton::new(ExoParams::adult_default()) else { unreachable!("default parameters") };
-    let q = Mat4::from_diagonal(&Vec4::new(100.0, 1.0, 100.0, 1.0));
-    let l = Mat4::identity();
-    let state = |t: f64| {
-        let w = 2.0 * core::f64::consts::PI;
-        Vec4::new(0.4 * (w * t).sin(), 0.4 * w * (w * t).cos(), 0.6 * (1.0 - (w * t).cos()), 0.6 * w * (w * t).sin())
-    };
-    let lin = |x: Vec4| {
-        let Ok(lin) = model.jacobians(&x, &Vec2::new(5.0, -2.0)) else { unreachable!("finite state") };
-        let Ok(s) = riccati::hinf_weight(&lin.b, 0.01, 5.0, &l) else { unreachable!("valid weight") };
-        (lin.a, s)
-    };
-    let solve_at = |t: f64| {
-        let (a, s) = lin(state(t));
-        let Ok(sol) = riccati::solve(&a, &s, &q, &RiccatiSettings::default()) else { unreachable!("solvable") };
-        sol.p
-    };
-    let (p_before, p_prev) = (solve_at(0.298), solve_at(0.299));
-    let (a, s) = lin(state(0.300));
-    (a, s, q, p_prev, p_prev * 2.0 - p_before)
-}
+mod common;
 
 fn bench(c: &mut Criterion) {
-    let (a, s, q, p_prev, p_extrapolated) = problem();
+    let (a, s, q, p_prev, p_extrapolated) = common::riccati_problem();
     let defaults = RiccatiSettings::default();
     let certificates = RiccatiSettings { spectra: false, ..defaults };
     let bare = RiccatiSettings { refine: false, ..certificates };

@@ -8,35 +8,17 @@
 use std::hint::black_box;
 use std::time::Instant;
 
+use common::{controller_settings, filter_settings, gait, lifecycle_settings, model, DT};
 use criterion::{criterion_group, criterion_main, Criterion};
 use exo_core::control::{JointController, RefPoint, StateEstimator, Trajectory};
-use exo_core::filter::{FilterSettings, HinfKalmanFilter};
+use exo_core::filter::HinfKalmanFilter;
 use exo_core::hinf::{HinfController, HinfSettings};
-use exo_core::lifecycle::{EffortCommand, ExoController, JointMeasurement, LifecycleSettings};
+use exo_core::lifecycle::{EffortCommand, ExoController, JointMeasurement};
 use exo_core::trajectory::{Multisine, Sine};
-use exo_core::types::{Mat2, Mat4, Vec2, Vec4};
-use exo_core::{plant, ExoParams, Exoskeleton};
+use exo_core::types::{Mat4, Vec2, Vec4};
+use exo_core::{plant, Exoskeleton};
 
-const DT: f64 = 1e-3;
-static HIP: [Sine; 2] =
-    [Sine { amplitude: 0.35, frequency_hz: 0.9, phase: 0.0 }, Sine { amplitude: 0.05, frequency_hz: 1.8, phase: 0.5 }];
-static KNEE: [Sine; 2] =
-    [Sine { amplitude: 0.45, frequency_hz: 0.9, phase: -1.2 }, Sine { amplitude: 0.15, frequency_hz: 1.8, phase: 0.3 }];
-
-fn model() -> Exoskeleton {
-    Exoskeleton::new(ExoParams::adult_default()).expect("default parameters")
-}
-
-fn filter_settings() -> FilterSettings {
-    FilterSettings {
-        theta: 1e-3,
-        ..FilterSettings::new(Mat4::from_diagonal(&Vec4::new(1e-10, 1e-5, 1e-10, 1e-5)), Mat2::identity() * 1e-6)
-    }
-}
-
-fn controller_settings() -> HinfSettings {
-    HinfSettings { rho: 8.0, ..HinfSettings::default() }
-}
+mod common;
 
 fn benches(c: &mut Criterion) {
     let m = model();
@@ -67,20 +49,13 @@ fn benches(c: &mut Criterion) {
     let mut cold = HinfController::new(m, cold_settings).expect("controller");
     c.bench_function("controller/update_cold", |b| b.iter(|| cold.update(black_box(&x), &reference)));
 
-    let gait = Multisine::new(Vec2::new(0.2, 0.5), [&HIP, &KNEE]).expect("reference");
+    let gait = gait();
     for (name, controller) in [
         ("tick/filter+controller (gait, warm)", controller_settings()),
         ("tick/filter+controller (gait, cold)", cold_settings),
     ] {
         let mut tick = ExoController::new(m, gait);
-        tick.configure(&LifecycleSettings {
-            update_rate_hz: 1.0 / DT,
-            controller,
-            filter: filter_settings(),
-            filter_substeps: 2,
-            filter_p0: Mat4::identity() * 1e-4,
-        })
-        .expect("configure");
+        tick.configure(&lifecycle_settings(controller)).expect("configure");
         tick.activate(&gait.at(0.0).state()).expect("activate");
         let mut command = EffortCommand::default();
         // The measurements (the leg on its reference) are sampled before timing: a tick starts
@@ -107,14 +82,7 @@ fn benches(c: &mut Criterion) {
 /// 100 000 consecutive ticks in closed loop with the plant, each timed alone.
 fn worst_case(m: Exoskeleton, gait: Multisine<&'static [Sine; 2]>) {
     let mut tick = ExoController::new(m, gait);
-    tick.configure(&LifecycleSettings {
-        update_rate_hz: 1.0 / DT,
-        controller: controller_settings(),
-        filter: filter_settings(),
-        filter_substeps: 2,
-        filter_p0: Mat4::identity() * 1e-4,
-    })
-    .expect("configure");
+    tick.configure(&lifecycle_settings(controller_settings())).expect("configure");
     let mut x = gait.at(0.0).state();
     tick.activate(&x).expect("activate");
     let mut command = EffortCommand::default();
