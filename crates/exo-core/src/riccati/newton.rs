@@ -90,6 +90,21 @@ pub(crate) fn residual_norm<const LD: usize>(
     dense::frobenius(n, n, w.r.rb())
 }
 
+/// The closed loop A − SP into `ac`, evaluated in double (S P into `sp`).
+pub(crate) fn closed_loop<const LD: usize>(
+    eq: &Equation<'_, LD>,
+    p: MatRef<'_, LD>,
+    sp: &mut MatMut<'_, LD>,
+    ac: &mut MatMut<'_, LD>,
+) {
+    dense::matmul(LD, LD, LD, eq.s, p, sp);
+    for j in 0..LD {
+        for i in 0..LD {
+            ac[(i, j)] = eq.a[(i, j)] - sp[(i, j)];
+        }
+    }
+}
+
 /// The relative residual ‖R(P)‖_F / max([`scale`], MIN_POSITIVE), with R and A − SP left in
 /// `w.res`; `x`, `y` are scratch.
 pub(crate) fn residual<const LD: usize>(
