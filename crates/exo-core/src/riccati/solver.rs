@@ -430,6 +430,9 @@ fn warm<const NS: usize, const MS: usize>(
         newton::iterate(eq, p, settings.max_newton_steps, settings.warm_tol, settings.warm_step_tol, &mut nw, counters)
             .ok()?;
     let NewtonWork { res, delta, .. } = &mut nw;
+    // The certificates judge the closed loop evaluated in double, as the cold path's (the
+    // iteration's last residual may have left the double-double one).
+    newton::closed_loop(eq, p.rb(), &mut res.sp, &mut res.ac);
     let ok = accept(n, p.rb(), res.ac.rb(), &mut spare, delta, d, e, settings, counters).ok()?;
     if !ok.hurwitz || (settings.require_positive_definite && !ok.pd) {
         return None;
