@@ -90,7 +90,10 @@ pub(crate) fn residual_norm<const LD: usize>(
     dense::frobenius(n, n, w.r.rb())
 }
 
-/// The closed loop A − SP into `ac`, evaluated in double (S P into `sp`).
+/// The closed loop A − SP into `ac`, evaluated in double (S P into `sp`): the matrix the
+/// certificates judge, as a caller computing in double would. Its double-double evaluation
+/// once accepted a solution (‖P‖ = 1e12, S·P cancelling to 1e3) whose closed loop in double
+/// had an eigenvalue at +3e-3 (fuzzing: regressions/riccati-refined-closed-loop-in-double).
 pub(crate) fn closed_loop<const LD: usize>(
     eq: &Equation<'_, LD>,
     p: MatRef<'_, LD>,
@@ -283,7 +286,8 @@ fn term_scale<const LD: usize>(
 }
 
 /// As [`residual_norm`] (R into `w.r`, A − SP into `w.ac`, returns ‖R‖_F) with R evaluated in
-/// double-double ([`residual_norm_accurate`]); `w_lo` is scratch.
+/// double-double ([`residual_norm_accurate`]); the closed loop stays the one evaluated in
+/// double, which the certificates judge (see [`closed_loop`]). `w_lo` is scratch.
 pub(crate) fn residual_accurate<const LD: usize>(
     eq: &Equation<'_, LD>,
     p: MatRef<'_, LD>,
@@ -291,11 +295,7 @@ pub(crate) fn residual_accurate<const LD: usize>(
     w_lo: &mut MatMut<'_, LD>,
 ) -> f64 {
     let norm = residual_norm_accurate(eq, p, &mut w.r, &mut w.sp, w_lo);
-    for j in 0..LD {
-        for i in 0..LD {
-            w.ac[(i, j)] = eq.a[(i, j)] - (w.sp[(i, j)] + w_lo[(i, j)]);
-        }
-    }
+    closed_loop(eq, p, &mut w.sp, &mut w.ac);
     norm
 }
 

@@ -430,9 +430,6 @@ fn warm<const NS: usize, const MS: usize>(
         newton::iterate(eq, p, settings.max_newton_steps, settings.warm_tol, settings.warm_step_tol, &mut nw, counters)
             .ok()?;
     let NewtonWork { res, delta, .. } = &mut nw;
-    // The certificates judge the closed loop evaluated in double, as the cold path's (the
-    // iteration's last residual may have left the double-double one).
-    newton::closed_loop(eq, p.rb(), &mut res.sp, &mut res.ac);
     let ok = accept(n, p.rb(), res.ac.rb(), &mut spare, delta, d, e, settings, counters).ok()?;
     if !ok.hurwitz || (settings.require_positive_definite && !ok.pd) {
         return None;
@@ -568,26 +565,21 @@ fn schur_method<const NS: usize, const MS: usize>(
     let residual = if refine {
         // One Newton step on the residual evaluated in double-double (the plain one at this
         // level is mostly rounding noise), kept when it lowers that accurate residual, which is
-        // the one reported. The step's operator and the certificates take the closed loop
-        // A − SP as evaluated in double, as a caller would: on a P of 1e12 with S·P cancelling
-        // to 1e3 (fuzzing: regressions/riccati-refined-closed-loop-in-double), its rounding can
-        // move an ill-conditioned eigenvalue across the axis, and such a solution is refused.
+        // the one reported.
         dense::copy(n, n, p.rb(), &mut spare);
-        let ResidualWork { sp, ac, r } = &mut nw.res;
-        let before = newton::residual_norm_accurate(eq, p.rb(), r, &mut nw.delta, &mut nw.lyap.t);
-        newton::closed_loop(eq, p.rb(), sp, ac);
+        let before = newton::residual_accurate(eq, p.rb(), &mut nw.res, &mut nw.delta);
         let mut after = f64::NAN;
         if newton::step(p, &mut nw, false, counters).is_ok() {
-            after = newton::residual_norm_accurate(eq, p.rb(), &mut nw.res.r, &mut nw.delta, &mut nw.lyap.t);
+            after = newton::residual_accurate(eq, p.rb(), &mut nw.res, &mut nw.delta);
             refined = after < before;
         }
         let norm = if refined {
             after
         } else {
             dense::copy(n, n, spare.rb(), p);
+            newton::closed_loop(eq, p.rb(), &mut nw.res.sp, &mut nw.res.ac);
             before
         };
-        newton::closed_loop(eq, p.rb(), &mut nw.res.sp, &mut nw.res.ac);
         norm / newton::scale(eq, p.rb(), &mut nw.delta, &mut nw.lyap.t).max(f64::MIN_POSITIVE)
     } else {
         newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t)
