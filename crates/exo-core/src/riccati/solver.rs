@@ -292,8 +292,10 @@ fn routh_hurwitz_certificate<const NS: usize>(
     }
     // Scale of a_k: ‖F‖^k times the binomial bound.
     let mut scale = [1.0f64; 5];
-    for k in 1..=n {
-        scale[k] = scale[k - 1] * norm_f * ((n - k + 1) as f64) / (k as f64);
+    let mut bound = 1.0;
+    for (k, sk) in scale.iter_mut().enumerate().take(n + 1).skip(1) {
+        bound *= norm_f * ((n - k + 1) as f64) / (k as f64);
+        *sk = bound;
     }
     let check = |v: f64, terms: f64| -> Verdict {
         if v > MARGIN * terms {
@@ -304,36 +306,58 @@ fn routh_hurwitz_certificate<const NS: usize>(
             Verdict::Inconclusive
         }
     };
-    let mut tests = [(0.0f64, 0.0f64); 6];
-    let mut count = 0;
-    for k in 1..=n {
-        tests[count] = (a[k], scale[k]);
-        count += 1;
+    // Every coefficient positive, then (n ≥ 3) the Hurwitz determinants Δ2 = a1a2 − a3 and
+    // (n = 4) Δ3 = a3Δ2 − a1²a4: one "no" decides, else one "inconclusive".
+    let mut verdict = Verdict::Yes;
+    let mut judge = |v: Verdict| {
+        verdict = match (verdict, v) {
+            (Verdict::No, _) | (_, Verdict::No) => Verdict::No,
+            (Verdict::Inconclusive, _) | (_, Verdict::Inconclusive) => Verdict::Inconclusive,
+            _ => Verdict::Yes,
+        }
+    };
+    for (&ak, &sk) in a.iter().zip(&scale).take(n + 1).skip(1) {
+        judge(check(ak, sk));
     }
     if n >= 3 {
         let d2 = a[1] * a[2] - a[3];
         let d2_terms = (a[1] * a[2]).abs() + a[3].abs();
-        tests[count] = (d2, d2_terms);
-        count += 1;
+        judge(check(d2, d2_terms));
         if n == 4 {
             let d3 = a[3] * d2 - a[1] * a[1] * a[4];
-            tests[count] = (d3, (a[3] * d2).abs() + (a[1] * a[1] * a[4]).abs() + a[3].abs() * d2_terms);
-            count += 1;
-        }
-    }
-    let mut verdict = Verdict::Yes;
-    for &(v, terms) in tests.iter().take(count) {
-        match check(v, terms) {
-            Verdict::No => return Verdict::No,
-            Verdict::Inconclusive => verdict = Verdict::Inconclusive,
-            Verdict::Yes => {}
+            judge(check(d3, (a[3] * d2).abs() + (a[1] * a[1] * a[4]).abs() + a[3].abs() * d2_terms));
         }
     }
     verdict
 }
 
+/// F Hurwitz by Lyapunov's theorem, for a P ≻ 0 (`p`, certified by [`cholesky_certificate`]):
+/// W = −(FᵀP + PF) ≻ 0 implies Re λ < 0 for every eigenvalue (F v = λ v gives
+/// v*Wv = −2 Re λ · v*Pv). W − δI must pass the Cholesky certificate, δ = 2(n + 1)ε‖P‖_F‖F‖_F
+/// bounding the rounding of W's evaluation in the 2-norm. Only sufficient: the Riccati solution
+/// is a Lyapunov function of its closed loop when Q + PSP ≻ 0 (always for S ⪰ 0, for the
+/// H∞ equation when ρ is not too close to its minimum); anything else is inconclusive, for
+/// [`routh_hurwitz_certificate`] to decide. One product where Routh–Hurwitz takes three.
+fn lyapunov_certificate<const NS: usize>(n: usize, p: MatRef<'_, NS>, f: MatRef<'_, NS>) -> Verdict {
+    let (mut x, mut w, mut l) = ([[0.0f64; NS]; NS], [[0.0f64; NS]; NS], [[0.0f64; NS]; NS]);
+    let (mut x, mut w) = (MatMut::new(&mut x), MatMut::new(&mut w));
+    // X = P F; FᵀP = Xᵀ (P symmetric).
+    dense::matmul(n, n, n, p, f, &mut x);
+    let delta = 2.0 * (n + 1) as f64 * f64::EPSILON * dense::frobenius(n, n, p) * dense::frobenius(n, n, f);
+    for j in 0..n {
+        for i in 0..n {
+            w[(i, j)] = -(x[(i, j)] + x[(j, i)]) - if i == j { delta } else { 0.0 };
+        }
+    }
+    match cholesky_certificate(n, w.rb(), &mut MatMut::new(&mut l)) {
+        Verdict::Yes => Verdict::Yes,
+        _ => Verdict::Inconclusive,
+    }
+}
+
 /// The acceptance tests of a candidate P with closed loop `ac`: (Hurwitz, positive definite,
-/// max Re λ(ac), λ_min(P), λ_max(P)), the spectra NaN when certificates decided.
+/// max Re λ(ac), λ_min(P), λ_max(P)), the spectra NaN when certificates decided. P first: a
+/// certified P ≻ 0 lets [`lyapunov_certificate`] decide the closed loop before Routh–Hurwitz.
 #[allow(clippy::too_many_arguments)]
 fn accept<const NS: usize>(
     n: usize,
@@ -347,15 +371,6 @@ fn accept<const NS: usize>(
     counters: &mut Counters,
 ) -> Result<Acceptance, RiccatiError> {
     let mut out = Acceptance { hurwitz: false, pd: false, max_real: f64::NAN, lo: f64::NAN, hi: f64::NAN };
-    let hurwitz = if settings.spectra { Verdict::Inconclusive } else { routh_hurwitz_certificate(n, ac, t1, t2) };
-    out.hurwitz = match hurwitz {
-        Verdict::Yes => true,
-        Verdict::No => false,
-        Verdict::Inconclusive => {
-            out.max_real = max_real_eigenvalue(n, ac, t1, counters)?;
-            out.max_real < 0.0
-        }
-    };
     // The positive-definiteness tests run on P·2^−k (largest entry in [½, 1)): exact, and out
     // of the underflow range, where a P of size 1e-306 has subnormal entries and the tests'
     // own products lose all relative accuracy (fuzzing: regressions/riccati-pd-underflow).
@@ -368,6 +383,19 @@ fn accept<const NS: usize>(
             let (lo, hi) = eigen_range(n, t2.rb(), t1, d, e)?;
             (out.lo, out.hi) = (times_pow2(lo, k), times_pow2(hi, k));
             positive_definite(settings, lo, hi)
+        }
+    };
+    let hurwitz = match pd {
+        Verdict::Yes if lyapunov_certificate(n, t2.rb(), ac) == Verdict::Yes => Verdict::Yes,
+        _ if settings.spectra => Verdict::Inconclusive,
+        _ => routh_hurwitz_certificate(n, ac, t1, t2),
+    };
+    out.hurwitz = match hurwitz {
+        Verdict::Yes => true,
+        Verdict::No => false,
+        Verdict::Inconclusive => {
+            out.max_real = max_real_eigenvalue(n, ac, t1, counters)?;
+            out.max_real < 0.0
         }
     };
     Ok(out)
