@@ -738,7 +738,31 @@ fn build_hamiltonian<const NS: usize, const MS: usize>(
 
 #[cfg(test)]
 mod tests {
-    use super::binary_exponent;
+    use super::{binary_exponent, lyapunov_certificate, MatRef, Verdict};
+
+    fn certify(p: [[f64; 2]; 2], f: [[f64; 2]; 2]) -> Verdict {
+        lyapunov_certificate(2, MatRef::new(&p), MatRef::new(&f))
+    }
+
+    /// Column-major 2×2 from rows.
+    fn m(rows: [[f64; 2]; 2]) -> [[f64; 2]; 2] {
+        [[rows[0][0], rows[1][0]], [rows[0][1], rows[1][1]]]
+    }
+
+    #[test]
+    fn lyapunov_certificate_is_sufficient_only() {
+        let identity = m([[1.0, 0.0], [0.0, 1.0]]);
+        // W = −(Fᵀ + F) = diag(2, 4) ≻ 0: Hurwitz.
+        assert!(certify(identity, m([[-1.0, 0.0], [0.0, -2.0]])) == Verdict::Yes);
+        // Hurwitz but P = I is no Lyapunov function for it (W = [[2, −10], [−10, 2]]): undecided.
+        assert!(certify(identity, m([[-1.0, 10.0], [0.0, -1.0]])) == Verdict::Inconclusive);
+        // The same F with a P that is one: P = [[1, 5], [5, 51]] gives W = 2I.
+        assert!(certify(m([[1.0, 5.0], [5.0, 51.0]]), m([[-1.0, 10.0], [0.0, -1.0]])) == Verdict::Yes);
+        // Unstable: never certified.
+        assert!(certify(identity, m([[1.0, 0.0], [0.0, -1.0]])) == Verdict::Inconclusive);
+        // An eigenvalue at −1e-17 of a unit-size F: within the rounding margin, undecided.
+        assert!(certify(identity, m([[-1e-17, 0.0], [0.0, -1.0]])) == Verdict::Inconclusive);
+    }
 
     #[test]
     fn binary_exponent_is_frexps() {
