@@ -547,3 +547,37 @@ pub(crate) fn symmetric_eigenvalues<const LD: usize>(
     }
     Ok(())
 }
+
+/// The exponent e of x = m·2^e with ½ ≤ |m| < 1 (libm's `frexp`), read from the bits of a
+/// normal x: on every solve's path, where `frexp` costs a call and its subnormal handling.
+pub(crate) fn binary_exponent(x: f64) -> i32 {
+    if x.is_normal() {
+        ((x.to_bits() >> 52) & 0x7ff) as i32 - 1022
+    } else {
+        libm::frexp(x).1
+    }
+}
+
+/// 2^j, exactly, for −1022 ≤ j ≤ 1023.
+pub(crate) const fn pow2(j: i32) -> f64 {
+    f64::from_bits(((1023 + j) as u64) << 52)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::binary_exponent;
+
+    #[test]
+    fn binary_exponent_is_frexps() {
+        let mut x = f64::MAX;
+        while x > 0.0 {
+            for v in [x, -x, x * 0.75, x * 0.5000001] {
+                assert_eq!(binary_exponent(v), libm::frexp(v).1, "{v:e}");
+            }
+            x *= 0.3;
+        }
+        for v in [f64::MIN_POSITIVE, 5e-324, 1e-310, 1.0, 0.5, 0.9999999999999999] {
+            assert_eq!(binary_exponent(v), libm::frexp(v).1, "{v:e}");
+        }
+    }
+}

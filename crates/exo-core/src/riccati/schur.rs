@@ -19,7 +19,7 @@
 //! [[a, b], [c, a]] with b c < 0 (a complex pair a ± i√|bc|), so the real part of every eigenvalue
 //! sits on the diagonal of T.
 
-use super::dense::{hypot, MatMut, MatRef};
+use super::dense::{binary_exponent, hypot, pow2, MatMut, MatRef};
 
 const EPS: f64 = f64::EPSILON;
 const SAFMIN: f64 = f64::MIN_POSITIVE;
@@ -618,7 +618,12 @@ pub(crate) fn hamiltonian_shifts<const LD: usize>(
     if m == 0 || !(c0 > 0.0) || !c0.is_finite() {
         return Err(());
     }
-    let sigma = libm::exp2(libm::round(libm::log2(c0) / m as f64));
+    // σ = 2^k with k ≈ log2(c0)/m, from the exponent bits (log2 and exp2 cost 2 % of a cold
+    // solve): any power of two near the mean serves, as the iteration below commutes with the
+    // exact scaling by one (the same roots, to the bit, away from overflow).
+    let m_i = i32::try_from(m).unwrap_or(i32::MAX);
+    let k = (2 * binary_exponent(c0) + m_i).div_euclid(2 * m_i).clamp(-1022, 1023);
+    let sigma = pow2(k);
     // q(σν)/σ^m = ν^m + Σ_j (c_2j / σ^(m−j)) ν^j.
     let mut low = [0.0f64; LD];
     let mut scale = 1.0;

@@ -1,7 +1,7 @@
 //! The solver engine over runtime-order column-major slices: one implementation behind the
 //! fixed-size ([`super::solve`]) and the fixed-capacity dynamic ([`super::solve_dyn`]) entries.
 
-use super::dense::{self, MatMut, MatRef};
+use super::dense::{self, binary_exponent, pow2, MatMut, MatRef};
 use super::lyapunov::{KroneckerLu, LyapunovWork};
 use super::newton::{self, Counters, Equation, NewtonWork, ResidualWork};
 use super::schur;
@@ -136,16 +136,6 @@ fn equation_scaling(largest: [f64; 3]) -> (i32, i32) {
         (ea, Some(es), None) => (-ea.unwrap_or(0), es - ea.unwrap_or(0)),
         (ea, None, Some(eq)) => (-ea.unwrap_or(0), ea.unwrap_or(0) - eq),
         (ea, None, None) => (-ea.unwrap_or(0), 0),
-    }
-}
-
-/// The exponent e of x = m·2^e with ½ ≤ |m| < 1 (libm's `frexp`), read from the bits of a
-/// normal x: on every solve's path, where `frexp` costs a call and its subnormal handling.
-fn binary_exponent(x: f64) -> i32 {
-    if x.is_normal() {
-        ((x.to_bits() >> 52) & 0x7ff) as i32 - 1022
-    } else {
-        libm::frexp(x).1
     }
 }
 
@@ -399,11 +389,6 @@ fn accept<const NS: usize>(
         }
     };
     Ok(out)
-}
-
-/// 2^j, exactly, for −1022 ≤ j ≤ 1023.
-const fn pow2(j: i32) -> f64 {
-    f64::from_bits(((1023 + j) as u64) << 52)
 }
 
 /// x·2^k for |k| ≤ 4088, in four powers of two of one sign (a single one overflows beyond
@@ -738,7 +723,7 @@ fn build_hamiltonian<const NS: usize, const MS: usize>(
 
 #[cfg(test)]
 mod tests {
-    use super::{binary_exponent, lyapunov_certificate, MatRef, Verdict};
+    use super::{lyapunov_certificate, MatRef, Verdict};
 
     fn certify(p: [[f64; 2]; 2], f: [[f64; 2]; 2]) -> Verdict {
         lyapunov_certificate(2, MatRef::new(&p), MatRef::new(&f))
@@ -762,19 +747,5 @@ mod tests {
         assert!(certify(identity, m([[1.0, 0.0], [0.0, -1.0]])) == Verdict::Inconclusive);
         // An eigenvalue at −1e-17 of a unit-size F: within the rounding margin, undecided.
         assert!(certify(identity, m([[-1e-17, 0.0], [0.0, -1.0]])) == Verdict::Inconclusive);
-    }
-
-    #[test]
-    fn binary_exponent_is_frexps() {
-        let mut x = f64::MAX;
-        while x > 0.0 {
-            for v in [x, -x, x * 0.75, x * 0.5000001] {
-                assert_eq!(binary_exponent(v), libm::frexp(v).1, "{v:e}");
-            }
-            x *= 0.3;
-        }
-        for v in [f64::MIN_POSITIVE, 5e-324, 1e-310, 1.0, 0.5, 0.9999999999999999] {
-            assert_eq!(binary_exponent(v), libm::frexp(v).1, "{v:e}");
-        }
     }
 }
