@@ -180,7 +180,7 @@ const CHORD_AFTER_STEP: f64 = 1e-4;
 const CHORD_MIN_CONTRACTION: f64 = 1e-2;
 
 /// Newton's method from the P in `p` until converged, at most `max_steps` steps. Converged
-/// means: the relative residual is ≤ `tol`, ‖R‖_F ≤ [`TERM_TOL`]·[`term_scale`], and the step
+/// means: the relative residual is ≤ `tol`, ‖R‖_F ≤ [`TERM_TOL`] × the size of its terms ([`term_scale`]), and the step
 /// sizes d_k = ‖Δ_k‖_F/‖P‖_F show convergence — after a Newton step either d_k ≤ 1e-14, or (k ≥ 2) d_k < d_{k−1} with the
 /// predicted next correction of quadratic convergence d_k³/d_{k−1}² ≤ `step_tol`; after a chord
 /// step (k ≥ 2) d_k < d_{k−1} with the prediction of linear convergence at the observed rate,
@@ -224,22 +224,26 @@ pub(crate) fn iterate<const LD: usize>(
                     && last_step < prev_step
                     && last_step * last_step * last_step <= step_tol * prev_step * prev_step)
         };
-        let scales = converged.then(|| {
-            let componentwise = scale(eq, p.rb(), &mut w.delta, &mut w.lyap.t).max(f64::MIN_POSITIVE);
-            (componentwise, term_scale(eq, p.rb(), &mut w.delta, &mut w.lyap.t))
-        });
         // The componentwise scale can exceed the terms that actually cancel by many orders
         // (|P||S||P| ≫ |PSP| for a large P and an indefinite S): the residual must also be
         // small against those terms. The plain residual can tell only if its rounding level
         // (ε × the componentwise scale) is well below them; otherwise, from here on, the
-        // residual is evaluated in double-double.
-        if let Some((componentwise, terms)) = scales {
+        // residual is evaluated in double-double. The terms' products give the plain residual
+        // too ([`residual_from_terms`]).
+        let (r, scales) = if converged {
+            let componentwise = scale(eq, p.rb(), &mut w.delta, &mut w.lyap.t).max(f64::MIN_POSITIVE);
+            let terms = term_scale(eq, p.rb(), &mut w.res, &mut w.delta, &mut w.lyap.t);
             accurate |= componentwise > PLAIN_RATIO * terms;
-        }
-        let r = if accurate {
-            residual_accurate(eq, p.rb(), &mut w.res, &mut w.delta)
+            let r = if accurate {
+                residual_accurate(eq, p.rb(), &mut w.res, &mut w.delta)
+            } else {
+                residual_from_terms(eq, &mut w.res, w.delta.rb(), w.lyap.t.rb())
+            };
+            (r, Some((componentwise, terms)))
+        } else if accurate {
+            (residual_accurate(eq, p.rb(), &mut w.res, &mut w.delta), None)
         } else {
-            residual_norm(eq, p.rb(), &mut w.res)
+            (residual_norm(eq, p.rb(), &mut w.res), None)
         };
         if !r.is_finite() {
             return Err(());
@@ -262,27 +266,50 @@ pub(crate) fn iterate<const LD: usize>(
     }
 }
 
-/// The warm path's second residual test: ‖R‖_F ≤ `TERM_TOL`·[`term_scale`] (R accurate).
+/// The warm path's second residual test: ‖R‖_F ≤ `TERM_TOL` × the size of its terms (R accurate).
 const TERM_TOL: f64 = 1e-13;
 /// The plain residual decides alone when the componentwise scale is at most this many times
 /// the term scale (its rounding level is then ≤ 100 ε × the terms, well below `TERM_TOL`).
 const PLAIN_RATIO: f64 = 100.0;
 
-/// ‖Q‖_F + ‖AᵀP + PA‖_F + ‖PSP‖_F: the size of the terms that cancel in R. `x`, `y` scratch.
+/// The size of the terms that cancel in R, ‖Q‖_F + ‖AᵀP + PA‖_F + ‖PSP‖_F, from three products
+/// left for [`residual_from_terms`]: S P in `w.sp`, P·SP in `x`, P A in `y`.
 fn term_scale<const LD: usize>(
     eq: &Equation<'_, LD>,
     p: MatRef<'_, LD>,
+    w: &mut ResidualWork<'_, LD>,
     x: &mut MatMut<'_, LD>,
     y: &mut MatMut<'_, LD>,
 ) -> f64 {
     let n = LD;
-    // x = S P, y = P x (PSP).
-    dense::matmul(n, n, n, eq.s, p, x);
-    dense::matmul(n, n, n, p, x.rb(), y);
-    let psp = dense::frobenius(n, n, y.rb());
-    // x = P A; AᵀP + PA = x + xᵀ.
-    dense::matmul(n, n, n, p, eq.a, x);
-    eq.norm_q + dense::norm_of::<LD>(n, n, |i, j| x[(i, j)] + x[(j, i)]) + psp
+    dense::matmul(n, n, n, eq.s, p, &mut w.sp);
+    dense::matmul(n, n, n, p, w.sp.rb(), x);
+    dense::matmul(n, n, n, p, eq.a, y);
+    eq.norm_q + dense::norm_of::<LD>(n, n, |i, j| y[(i, j)] + y[(j, i)]) + dense::frobenius(n, n, x.rb())
+}
+
+/// R(P) = (PA)ᵀ + PA + Q − PSP into `w.r` and A − SP into `w.ac` from [`term_scale`]'s
+/// products (no product more, where [`residual_norm`] takes two); returns ‖R‖_F.
+fn residual_from_terms<const LD: usize>(
+    eq: &Equation<'_, LD>,
+    w: &mut ResidualWork<'_, LD>,
+    psp: MatRef<'_, LD>,
+    pa: MatRef<'_, LD>,
+) -> f64 {
+    let n = LD;
+    for j in 0..n {
+        for i in j..n {
+            let v = pa[(i, j)] + pa[(j, i)] + eq.q[(i, j)] - 0.5 * (psp[(i, j)] + psp[(j, i)]);
+            w.r[(i, j)] = v;
+            w.r[(j, i)] = v;
+        }
+    }
+    for j in 0..n {
+        for i in 0..n {
+            w.ac[(i, j)] = eq.a[(i, j)] - w.sp[(i, j)];
+        }
+    }
+    dense::frobenius(n, n, w.r.rb())
 }
 
 /// As [`residual_norm`] (R into `w.r`, A − SP into `w.ac`, returns ‖R‖_F) with R evaluated in
