@@ -180,9 +180,10 @@ const CHORD_AFTER_STEP: f64 = 1e-4;
 const CHORD_MIN_CONTRACTION: f64 = 1e-2;
 
 /// Newton's method from the P in `p` until converged, at most `max_steps` steps. Converged
-/// means: the relative residual is ≤ `tol`, ‖R‖_F ≤ [`TERM_TOL`] × the size of its terms ([`term_scale`]), and the step
-/// sizes d_k = ‖Δ_k‖_F/‖P‖_F show convergence — after a Newton step either d_k ≤ 1e-14, or (k ≥ 2) d_k < d_{k−1} with the
-/// predicted next correction of quadratic convergence d_k³/d_{k−1}² ≤ `step_tol`; after a chord
+/// means: the relative residual is ≤ `tol`, ‖R‖_F ≤ [`TERM_TOL`] × the size of its terms
+/// ([`term_scale`]), and the step sizes d_k = ‖Δ_k‖_F/‖P‖_F show convergence — after a Newton
+/// step either d_k ≤ 1e-14, or (k ≥ 2) d_k < d_{k−1} with the predicted next correction of
+/// quadratic convergence d_k³/d_{k−1}² ≤ `step_tol`; after a chord
 /// step (k ≥ 2) d_k < d_{k−1} with the prediction of linear convergence at the observed rate,
 /// d_k²/d_{k−1} ≤ `step_tol`. A step is a chord step (the last factorized Lyapunov operator
 /// reused, see [`step`]) when the previous one was at most [`CHORD_AFTER_STEP`] and, if itself a
