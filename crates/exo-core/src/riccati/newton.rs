@@ -82,11 +82,7 @@ pub(crate) fn residual_norm<const LD: usize>(
             w.r[(j, i)] = v;
         }
     }
-    for j in 0..n {
-        for i in 0..n {
-            w.ac[(i, j)] = eq.a[(i, j)] - w.sp[(i, j)];
-        }
-    }
+    minus_sp(eq, w.sp.rb(), &mut w.ac);
     dense::frobenius(n, n, w.r.rb())
 }
 
@@ -101,6 +97,11 @@ pub(crate) fn closed_loop<const LD: usize>(
     ac: &mut MatMut<'_, LD>,
 ) {
     dense::matmul(LD, LD, LD, eq.s, p, sp);
+    minus_sp(eq, sp.rb(), ac);
+}
+
+/// A − SP into `ac`, from the S P in `sp`.
+fn minus_sp<const LD: usize>(eq: &Equation<'_, LD>, sp: MatRef<'_, LD>, ac: &mut MatMut<'_, LD>) {
     for j in 0..LD {
         for i in 0..LD {
             ac[(i, j)] = eq.a[(i, j)] - sp[(i, j)];
@@ -305,11 +306,7 @@ fn residual_from_terms<const LD: usize>(
             w.r[(j, i)] = v;
         }
     }
-    for j in 0..n {
-        for i in 0..n {
-            w.ac[(i, j)] = eq.a[(i, j)] - w.sp[(i, j)];
-        }
-    }
+    minus_sp(eq, w.sp.rb(), &mut w.ac);
     dense::frobenius(n, n, w.r.rb())
 }
 
