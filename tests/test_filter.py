@@ -7,6 +7,8 @@ SciPy's ``expm`` for the discretization, and a simulated run for the nonlinear f
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
@@ -177,6 +179,6 @@ def test_non_finite_measurement_raises_and_keeps_the_state(leg: exohinf.Exoskele
     ],
 )
 def test_settings_are_validated(leg: exohinf.Exoskeleton, kwargs: dict, error: type, match: str) -> None:
-    args = {"dt": DT, "Q": np.eye(4) * 1e-5, "R": np.eye(2) * 1e-4} | kwargs
+    args: dict[str, Any] = {"dt": DT, "Q": np.eye(4) * 1e-5, "R": np.eye(2) * 1e-4} | kwargs
     with pytest.raises(error, match=match):
         exohinf.HinfKalmanFilter(leg, **args)

@@ -92,7 +92,8 @@ def test_same_seed_same_run(leg: exohinf.Exoskeleton, pd: exohinf.PdGravityContr
     kw: dict[str, Any] = {"noise_std": [1e-3, 2e-3], "disturbance": exohinf.Disturbance.noise(1.0, 10.0), "seed": 5}
     a = exohinf.simulate(leg, pd, hold([0.1, 0.2]), 2.0, **kw)
     b = exohinf.simulate(leg, pd, hold([0.1, 0.2]), 2.0, **kw)
-    c = exohinf.simulate(leg, pd, hold([0.1, 0.2]), 2.0, **(kw | {"seed": 6}))
+    other_seed: dict[str, Any] = kw | {"seed": 6}
+    c = exohinf.simulate(leg, pd, hold([0.1, 0.2]), 2.0, **other_seed)
     for name in ("x", "y", "u", "d"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
     assert np.max(np.abs(a.y - c.y)) > 1e-4
@@ -210,7 +211,7 @@ def test_divergence_is_reported(leg: exohinf.Exoskeleton) -> None:
     ],
 )
 def test_simulate_validates(leg: exohinf.Exoskeleton, pd: exohinf.PdGravityController, kwargs: dict, error: type, match: str) -> None:
-    args = {"duration": 1.0} | kwargs
+    args: dict[str, Any] = {"duration": 1.0} | kwargs
     with pytest.raises(error, match=match):
         exohinf.simulate(leg, pd, hold([0.0, 0.0]), **args)
 
