@@ -704,16 +704,19 @@ pub(crate) struct ShiftGroup {
 /// act inside the active block only). Returns the number of rows of T11 and the smallest real
 /// part in T22; `Err(())` when a group has not deflated after [`MAX_SWEEPS_PER_SHIFT`] sweeps
 /// or deflated eigenvalues with Re ≤ 0, and the caller must start again with the QR iteration.
+/// A `coupling_tol` > 0 also deflates a group whose coupling is that small relative to its
+/// diagonal neighbours, for a caller that refines the solution by a Newton step.
 pub(crate) fn deflate_unstable<const LD: usize>(
     n: usize,
     h: &mut MatMut<'_, LD>,
     z: &mut MatMut<'_, LD>,
     groups: &[ShiftGroup],
+    coupling_tol: f64,
     sweeps: &mut u32,
 ) -> Result<(usize, f64), ()> {
     let (mut rows, mut min_real) = (n, f64::INFINITY);
     for g in groups {
-        let (top, re) = deflate_group(n, h, z, rows, g.shifts, g.size, sweeps)?;
+        let (top, re) = deflate_group(n, h, z, rows, g.shifts, g.size, coupling_tol, sweeps)?;
         rows = top;
         min_real = min_real.min(re);
     }
@@ -722,6 +725,9 @@ pub(crate) fn deflate_unstable<const LD: usize>(
 
 /// Deflates the `size` eigenvalues `shifts` (Re > 0) at the bottom of the leading `rows` rows
 /// of `h` (rows − size..rows); returns rows − size and the smallest real part of the block.
+/// The coupling h[(top, top − 1)] above the block also counts as negligible once it is at most
+/// `coupling_tol`·(|h[(top − 1, top − 1)]| + |h[(top, top)]|).
+#[allow(clippy::too_many_arguments)]
 fn deflate_group<const LD: usize>(
     n: usize,
     h: &mut MatMut<'_, LD>,
@@ -729,10 +735,18 @@ fn deflate_group<const LD: usize>(
     rows: usize,
     shifts: [f64; 4],
     size: usize,
+    coupling_tol: f64,
     sweeps: &mut u32,
 ) -> Result<(usize, f64), ()> {
     let (Some(i), Some(top)) = (rows.checked_sub(1), rows.checked_sub(size)) else { return Err(()) };
     for sweep in 0..=MAX_SWEEPS_PER_SHIFT {
+        if coupling_tol > 0.0
+            && top > 0
+            && h[(top, top - 1)].abs() <= coupling_tol * (h[(top - 1, top - 1)].abs() + h[(top, top)].abs())
+        {
+            h[(top, top - 1)] = 0.0;
+            break;
+        }
         // The active block l..=i ends above the lowest negligible subdiagonal entry.
         let mut l = i;
         while l > 0 && !negligible_subdiagonal(n, h.rb(), l) {

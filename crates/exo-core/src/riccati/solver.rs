@@ -463,7 +463,8 @@ fn warm<const NS: usize, const MS: usize>(
 /// The ordered Schur method (Laub 1979), then the optional Newton refinement and the checks.
 /// When the ordering by shifts fails, or its solution fails a check, the method runs again with
 /// the ordering by swaps, whose answer (or error) stands: the default ordering never refuses
-/// what the swaps solve.
+/// what the swaps solve. A solution from the shifts' loose deflation ([`coupling_tol`]) that
+/// the refinement step does not confirm is computed again with the strict one.
 fn cold<const NS: usize, const MS: usize>(
     eq: &Equation<'_, NS>,
     p: &mut MatMut<'_, NS>,
@@ -472,24 +473,37 @@ fn cold<const NS: usize, const MS: usize>(
     mut counters: Counters,
     after_warm: bool,
 ) -> Result<RiccatiReport, RiccatiError> {
-    let mut run = |ordering| schur_method(eq, p, work, settings, ordering, &mut counters, after_warm);
+    let mut run =
+        |ordering, coupling_tol| schur_method(eq, p, work, settings, ordering, coupling_tol, &mut counters, after_warm);
+    // Only a loose deflation leaves a solution unconfirmed (`None`).
+    let settled =
+        |solved: Option<RiccatiReport>| solved.ok_or(RiccatiError::NoConvergence { stage: Stage::HamiltonianQr });
     match settings.ordering {
-        SchurOrdering::Shifts => run(SchurOrdering::Shifts).or_else(|_| run(SchurOrdering::Swaps)),
-        SchurOrdering::Swaps => run(SchurOrdering::Swaps),
+        SchurOrdering::Shifts => match run(SchurOrdering::Shifts, coupling_tol(settings)) {
+            Ok(Some(report)) => Ok(report),
+            Ok(None) => run(SchurOrdering::Shifts, 0.0).and_then(settled),
+            Err(e) => Err(e),
+        }
+        .or_else(|_| run(SchurOrdering::Swaps, 0.0).and_then(settled)),
+        SchurOrdering::Swaps => run(SchurOrdering::Swaps, 0.0).and_then(settled),
     }
 }
 
-/// [`cold`] with one ordering. A failed ordering by shifts is reported as `NoConvergence` of
-/// the Hamiltonian stage, which [`cold`] never returns: it runs the swaps instead.
+/// [`cold`] with one ordering (and, for the shifts, one deflation tolerance). A failed ordering
+/// by shifts is reported as `NoConvergence` of the Hamiltonian stage, which [`cold`] never
+/// returns: it runs the swaps instead. `Ok(None)`: the loose deflation's solution was not
+/// confirmed by the refinement step.
+#[allow(clippy::too_many_arguments)]
 fn schur_method<const NS: usize, const MS: usize>(
     eq: &Equation<'_, NS>,
     p: &mut MatMut<'_, NS>,
     work: &mut Workspace<NS, MS>,
     settings: &RiccatiSettings,
     ordering: SchurOrdering,
+    coupling_tol: f64,
     counters: &mut Counters,
     after_warm: bool,
-) -> Result<RiccatiReport, RiccatiError> {
+) -> Result<Option<RiccatiReport>, RiccatiError> {
     let n = NS;
     let nn = 2 * n;
     let Workspace { small, v } = work;
@@ -515,7 +529,7 @@ fn schur_method<const NS: usize, const MS: usize>(
     schur::hessenberg(nn, &mut h, Some(&mut z));
     // The stable invariant subspace, in the leading n columns of z.
     let min_abs_real = match ordering {
-        SchurOrdering::Shifts => order_by_shifts(n, &mut h, &mut z, tolerance, counters)
+        SchurOrdering::Shifts => order_by_shifts(n, &mut h, &mut z, tolerance, coupling_tol, counters)
             .ok_or(RiccatiError::NoConvergence { stage: Stage::HamiltonianQr })?,
         SchurOrdering::Swaps => order_by_swaps(n, &mut h, &mut z, tolerance, counters)?,
     };
@@ -575,6 +589,8 @@ fn schur_method<const NS: usize, const MS: usize>(
         && (settings.refine_above == 0.0
             || newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t) > settings.refine_above);
     let mut refined = false;
+    // The refined solution's estimated relative error (see `LOOSE_ERROR`).
+    let mut error_estimate = f64::NAN;
     let residual = if refine {
         // One Newton step on the residual evaluated in double-double (the plain one at this
         // level is mostly rounding noise), kept when it lowers that accurate residual, which is
@@ -583,8 +599,10 @@ fn schur_method<const NS: usize, const MS: usize>(
         let before = newton::residual_accurate(eq, p.rb(), &mut nw.res, &mut nw.delta);
         let mut after = f64::NAN;
         if newton::step(p, &mut nw, false, counters).is_ok() {
+            let step = dense::frobenius(n, n, nw.delta.rb()) / dense::frobenius(n, n, p.rb());
             after = newton::residual_accurate(eq, p.rb(), &mut nw.res, &mut nw.delta);
             refined = after < before;
+            error_estimate = step * (after / before);
         }
         let norm = if refined {
             after
@@ -597,6 +615,9 @@ fn schur_method<const NS: usize, const MS: usize>(
     } else {
         newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t)
     };
+    if coupling_tol > 0.0 && !(refined && error_estimate <= LOOSE_ERROR && residual <= LOOSE_RESIDUAL) {
+        return Ok(None);
+    }
     if !(residual <= settings.max_residual) {
         return Err(RiccatiError::IllConditioned { rcond, residual });
     }
@@ -621,7 +642,7 @@ fn schur_method<const NS: usize, const MS: usize>(
         (true, false) => SolvePath::WarmFallbackToSchur,
         (true, true) => SolvePath::WarmFallbackToSchurRefined,
     };
-    Ok(RiccatiReport {
+    Ok(Some(RiccatiReport {
         residual,
         min_eig_p: lo,
         max_eig_p: hi,
@@ -631,8 +652,34 @@ fn schur_method<const NS: usize, const MS: usize>(
         path,
         rcond,
         imaginary_axis_distance,
-    })
+    }))
 }
+
+/// The coupling (relative to its diagonal neighbours) below which the ordering by shifts
+/// deflates a group when a Newton step on the double-double residual follows unconditionally
+/// (0 otherwise: the Ahues–Tisseur test alone decides). Zeroing a coupling c perturbs H by c
+/// and P by O(c); the step takes that to O(c²). A group's first sweep leaves ≈ 1e-13 … 1e-10,
+/// the second (which this saves) ≈ 1e-22. With 1e-8 the refined solutions were up to 10×
+/// farther from the 32-digit ones than the strict deflation's on random H∞ problems; with 1e-9
+/// they agree with them to ≤ 1e-14 (tests/test_riccati.py, orderings by shifts and by swaps).
+fn coupling_tol(settings: &RiccatiSettings) -> f64 {
+    if settings.refine && settings.refine_above == 0.0 {
+        LOOSE_COUPLING
+    } else {
+        0.0
+    }
+}
+
+const LOOSE_COUPLING: f64 = 1e-9;
+/// A solution from the loose deflation stands only when, after the refinement step, the
+/// step's estimate of its relative error is at most `LOOSE_ERROR` and its relative residual
+/// (double-double) is at the rounding level, ≤ `LOOSE_RESIDUAL`; otherwise it is computed
+/// again with the strict deflation. The step Δ solved L(Δ) = −R_before (L the closed loop's
+/// Lyapunov operator), so ‖L⁻¹‖ ≳ ‖Δ‖/‖R_before‖ and what is left, ≈ L⁻¹(R_after), is
+/// ≈ (‖Δ‖/‖P‖)·‖R_after‖/‖R_before‖ relative. On the validation problems 1.8 % of the
+/// exoskeleton's, 5 % of the random H∞ and most of those near ρ_min are computed again.
+const LOOSE_ERROR: f64 = 1e-14;
+const LOOSE_RESIDUAL: f64 = 1e-16;
 
 /// The ordering by shifts ([`schur::deflate_unstable`]) on the Hessenberg form (h, z) of the
 /// 2n×2n Hamiltonian, the shifts estimated from its characteristic polynomial. Returns the
@@ -645,6 +692,7 @@ fn order_by_shifts<const MS: usize>(
     h: &mut MatMut<'_, MS>,
     z: &mut MatMut<'_, MS>,
     tolerance: f64,
+    coupling_tol: f64,
     counters: &mut Counters,
 ) -> Option<f64> {
     let nn = 2 * n;
@@ -653,7 +701,7 @@ fn order_by_shifts<const MS: usize>(
     let mut groups = [schur::ShiftGroup::default(); MS];
     let len = schur::hamiltonian_shifts(n, coef.get(nn.checked_sub(1)?)?, &mut groups).ok()?;
     let groups = groups.get(..len)?;
-    let (rows, min_unstable) = schur::deflate_unstable(nn, h, z, groups, &mut counters.sweeps).ok()?;
+    let (rows, min_unstable) = schur::deflate_unstable(nn, h, z, groups, coupling_tol, &mut counters.sweeps).ok()?;
     if rows != n {
         return None;
     }
