@@ -8,11 +8,11 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use common::{controller_settings, filter_settings, gait, lifecycle_settings, model, DT};
+use common::{cold_controller_settings, controller_settings, filter_settings, gait, lifecycle_settings, model, DT};
 use criterion::{criterion_group, criterion_main, Criterion};
 use exo_core::control::{JointController, RefPoint, StateEstimator, Trajectory};
 use exo_core::filter::HinfKalmanFilter;
-use exo_core::hinf::{HinfController, HinfSettings};
+use exo_core::hinf::HinfController;
 use exo_core::lifecycle::{EffortCommand, ExoController, JointMeasurement};
 use exo_core::trajectory::{Multisine, Sine};
 use exo_core::types::{Mat4, Vec2, Vec4};
@@ -36,16 +36,7 @@ fn benches(c: &mut Criterion) {
     let mut warm = HinfController::new(m, controller_settings()).expect("controller");
     warm.update(&x, &reference);
     c.bench_function("controller/update_warm", |b| b.iter(|| warm.update(black_box(&x), &reference)));
-    // The cold path as the controller meets it: the warm start rejected (no Newton result can
-    // reach a residual of 0), then the ordered Schur method.
-    let cold_settings = HinfSettings {
-        riccati: exo_core::riccati::RiccatiSettings {
-            warm_tol: 0.0,
-            max_newton_steps: 1,
-            ..controller_settings().riccati
-        },
-        ..controller_settings()
-    };
+    let cold_settings = cold_controller_settings();
     let mut cold = HinfController::new(m, cold_settings).expect("controller");
     c.bench_function("controller/update_cold", |b| b.iter(|| cold.update(black_box(&x), &reference)));
 

@@ -6,8 +6,9 @@
 //!
 //! WORKLOAD is a Riccati solve of `--bench riccati`'s problem — `cold` (default settings),
 //! `certificates`, `bare`, `warm` (from the extrapolated P, certificates: the controller's) —
-//! or `tick`, the warm tick of `--bench tick` along the gait (the leg on its reference; the
-//! reference is sampled for the measurements too, ≈ 0.6 k instructions per run).
+//! or `tick` / `tick_cold`, the warm / cold tick of `--bench tick` along the gait (the leg on
+//! its reference; the reference is sampled for the measurements too, ≈ 0.6 k instructions per
+//! run).
 
 #![allow(clippy::expect_used)] // a measurement tool: bad arguments stop it loudly
 
@@ -47,10 +48,12 @@ fn main() {
                 .ok();
             }
         }
-        "tick" => {
+        "tick" | "tick_cold" => {
+            let controller =
+                if workload == "tick" { common::controller_settings() } else { common::cold_controller_settings() };
             let gait = common::gait();
             let mut tick = ExoController::new(common::model(), gait);
-            tick.configure(&common::lifecycle_settings(common::controller_settings())).expect("configure");
+            tick.configure(&common::lifecycle_settings(controller)).expect("configure");
             tick.activate(&gait.at(0.0).state()).expect("activate");
             let mut command = EffortCommand::default();
             for k in 0..runs {
@@ -61,7 +64,7 @@ fn main() {
             }
         }
         other => {
-            eprintln!("unknown workload {other:?}: cold, certificates, bare, warm or tick");
+            eprintln!("unknown workload {other:?}: cold, certificates, bare, warm, tick or tick_cold");
             std::process::exit(2);
         }
     }

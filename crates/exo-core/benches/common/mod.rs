@@ -60,6 +60,16 @@ pub fn controller_settings() -> HinfSettings {
     HinfSettings { rho: 8.0, ..HinfSettings::default() }
 }
 
+/// The cold path as the controller meets it: the warm start rejected (no Newton result can
+/// reach a residual of 0), then the ordered Schur method.
+pub fn cold_controller_settings() -> HinfSettings {
+    let warm = controller_settings();
+    HinfSettings {
+        riccati: exo_core::riccati::RiccatiSettings { warm_tol: 0.0, max_newton_steps: 1, ..warm.riccati },
+        ..warm
+    }
+}
+
 /// The reference of the tick benchmarks.
 pub fn gait() -> Multisine<&'static [Sine; 2]> {
     Multisine::new(Vec2::new(0.2, 0.5), [&HIP, &KNEE]).expect("reference")
