@@ -699,6 +699,52 @@ fn orderings_by_shifts_and_by_swaps_agree() {
     assert!(fewer * 10 >= compared * 9, "fewer sweeps in only {fewer} of {compared}");
 }
 
+/// The loose deflation (the default: a refinement step follows) against the strict one with the
+/// same refinement step (`refine_above` = the smallest normal number: the step still runs, but
+/// the deflation is strict): where the step confirmed the loose solution it saved sweeps and
+/// agrees to 1e-12; where it did not, the strict deflation's solution is returned, to the bit.
+#[test]
+fn loose_deflation_is_confirmed_or_replaced_by_the_strict_one() {
+    let mut rng = Lcg(77);
+    let l = Mat4::identity();
+    let loose = RiccatiSettings { spectra: false, ..RiccatiSettings::default() };
+    let strict = RiccatiSettings { refine_above: f64::MIN_POSITIVE, ..loose };
+    let (mut confirmed, mut replaced) = (0, 0);
+    for trial in 0..300 {
+        let (a, b) = if trial % 3 == 0 {
+            exo_linearization(&Vec4::new(rng.next(), 3.0 * rng.next(), 1.0 + rng.next(), 3.0 * rng.next()))
+        } else {
+            // A diagonal similarity of spread 10^±2 on every other random system: badly scaled
+            // data, where the step often cannot confirm the loose deflation.
+            let spread = if trial % 3 == 1 { 0.0 } else { 2.0 };
+            let d = Vec4::from_fn(|_, _| 10f64.powf(spread * rng.next()));
+            let (a0, b0): (Mat4, SMatrix<f64, 4, 2>) = (rng.matrix(3.0), rng.matrix(1.0));
+            (Mat4::from_diagonal(&d) * a0 * Mat4::from_diagonal(&d.map(|v| 1.0 / v)), Mat4::from_diagonal(&d) * b0)
+        };
+        let qd = 10f64.powf(2.0 + 2.0 * rng.next());
+        let q = Mat4::from_diagonal(&Vec4::new(qd, 1.0, qd, 1.0));
+        let rho = 5.0 + 10.0 * (rng.next() + 1.0);
+        let x = solve_hinf(&a, &b, &q, 0.01, rho, &l, None, &loose);
+        let y = solve_hinf(&a, &b, &q, 0.01, rho, &l, None, &strict);
+        match (x, y) {
+            (Ok(x), Ok(y)) if x.report.qr_sweeps < y.report.qr_sweeps => {
+                confirmed += 1;
+                let e = (x.p - y.p).norm() / y.p.norm();
+                assert!(e <= 1e-12, "trial {trial}: {e:e}");
+            }
+            (Ok(x), Ok(y)) if x.report.qr_sweeps > y.report.qr_sweeps => {
+                replaced += 1;
+                assert_eq!(x.p, y.p, "trial {trial}");
+            }
+            (Ok(x), Ok(y)) => assert!((x.p - y.p).norm() <= 1e-12 * y.p.norm(), "trial {trial}"),
+            // The same refusal (the certificates leave NaN in the spectra's fields).
+            (Err(x), Err(y)) => assert_eq!(format!("{x:?}"), format!("{y:?}"), "trial {trial}"),
+            (x, y) => panic!("trial {trial}: {x:?} against {y:?}"),
+        }
+    }
+    assert!(confirmed >= 150 && replaced >= 3, "confirmed {confirmed}, replaced {replaced}");
+}
+
 /// Laguerre's roots against the roots a random real polynomial of degree 1–8 was built from
 /// (real roots and complex pairs, magnitudes over 1e±2).
 #[test]
