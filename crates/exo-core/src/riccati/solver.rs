@@ -659,9 +659,10 @@ fn schur_method<const NS: usize, const MS: usize>(
 /// deflates a group when a Newton step on the double-double residual follows unconditionally
 /// (0 otherwise: the Ahues–Tisseur test alone decides). Zeroing a coupling c perturbs H by c
 /// and P by O(c); the step takes that to O(c²). A group's first sweep leaves ≈ 1e-13 … 1e-10,
-/// the second (which this saves) ≈ 1e-22. With 1e-8 the refined solutions were up to 10×
-/// farther from the 32-digit ones than the strict deflation's on random H∞ problems; with 1e-9
-/// they agree with them to ≤ 1e-14 (tests/test_riccati.py, orderings by shifts and by swaps).
+/// the second (which this saves) ≈ 1e-22. With 1e-8 a random H∞ problem's refined solution
+/// ended 13× farther from the 32-digit one than the strict deflation's (4.7e-12 against
+/// 3.7e-13); with 1e-9 the orderings by shifts and by swaps agree to 1e-14 on the validation's
+/// H∞ and exoskeleton problems (tests/test_riccati.py).
 fn coupling_tol(settings: &RiccatiSettings) -> f64 {
     if settings.refine && settings.refine_above == 0.0 {
         LOOSE_COUPLING
