@@ -21,11 +21,14 @@ reproduce: $(VENV)/.installed
 
 # The release run includes tests/no_panic.rs, the link-time proof that the real-time path has
 # no panic branch (it needs optimized code); the debug run checks the clamped indexing's asserts.
+# same-bits.sh: the build for this machine's CPU (-C target-cpu=native) computes the bits of the
+# baseline build (a fingerprint of closed-loop runs and Riccati solves; one more release build).
 # stubtest: the hand-written stubs python/exohinf/_exohinf.pyi against the built extension;
 # mypy: the package, tests and benches against those stubs (seconds each; before the long pytest run).
 test: $(VENV)/.installed
 	cargo test --workspace --release
 	cargo test -p exo-core --lib --test properties  # debug build: the index assertions of riccati/dense.rs
+	scripts/same-bits.sh
 	$(PY) -m mypy.stubtest exohinf._exohinf
 	$(PY) -m mypy
 	$(PY) -m pytest

@@ -91,7 +91,7 @@ pub(crate) fn psd(m: &Mat4, field: &'static str) -> Result<Mat4, ParamError> {
     let s = symmetric(m, field)?;
     let allowed = "symmetric positive semidefinite (the value is the smallest eigenvalue)";
     let lowest = SymmetricEigen::try_new(s, f64::EPSILON, 1000)
-        .map_or(f64::NAN, |e| e.eigenvalues.iter().copied().fold(f64::INFINITY, f64::min));
+        .map_or(f64::NAN, |e| e.eigenvalues.iter().copied().fold(f64::INFINITY, crate::float::running_min));
     if lowest >= -SYMMETRY_TOL * s.abs().max() {
         Ok(s)
     } else {

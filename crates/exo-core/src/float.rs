@@ -1,4 +1,5 @@
-//! Scalar floating-point functions the crate needs without `std`.
+//! Scalar floating-point functions the crate needs without `std`, and the running extrema its
+//! reductions use (public for the crates above it).
 
 /// √x, correctly rounded (IEEE 754), as one instruction in the build's own encoding.
 ///
@@ -35,6 +36,31 @@ pub(crate) fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
     }
 }
 
+/// One step of a running maximum, `x` when x > acc, else `acc`: a NaN `x` is skipped, as
+/// `f64::max` skips it (`acc` starts at a number). Not `f64::max`: the LLVM of rustc 1.95 (22.1)
+/// vectorizes maxnum reductions, and with AVX enabled (`-C target-cpu=native`, x86-64-v3) it
+/// dropped the last iterations of loops of 9–11 and 13–15 trips — ‖U11‖∞ at n = 11 came out
+/// as the largest of its first 8 row sums (`scripts/same-bits.sh` found it). Reductions by
+/// compare and select compile right at every vector width.
+#[inline(always)]
+pub fn running_max(acc: f64, x: f64) -> f64 {
+    if x > acc {
+        x
+    } else {
+        acc
+    }
+}
+
+/// One step of a running minimum, as [`running_max`].
+#[inline(always)]
+pub fn running_min(acc: f64, x: f64) -> f64 {
+    if x < acc {
+        x
+    } else {
+        acc
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #[test]
@@ -45,6 +71,59 @@ mod tests {
         assert_eq!(super::sqrt(-0.0).to_bits(), (-0.0f64).to_bits());
         assert!(super::sqrt(-1.0).is_nan() && super::sqrt(f64::NAN).is_nan());
         assert_eq!(super::sqrt(f64::INFINITY), f64::INFINITY);
+    }
+
+    /// The shape that was miscompiled with AVX: the largest of N row sums of an N×N array,
+    /// N a constant; here at every N up to 16 with the largest sum in each position.
+    #[test]
+    fn running_extrema_see_every_row() {
+        fn check<const N: usize>() {
+            for top in 0..N {
+                let a: [[f64; N]; N] = core::array::from_fn(|j| {
+                    core::array::from_fn(|i| {
+                        if j == 0 {
+                            if i == top {
+                                2.0 * N as f64
+                            } else {
+                                i as f64
+                            }
+                        } else {
+                            0.5
+                        }
+                    })
+                });
+                let a = core::hint::black_box(a);
+                let (mut hi, mut lo) = (0.0f64, f64::INFINITY);
+                for i in 0..N {
+                    let mut s = 0.0;
+                    for col in &a {
+                        s += col[i].abs();
+                    }
+                    hi = super::running_max(hi, s);
+                    lo = super::running_min(lo, -s);
+                }
+                let want = 2.0 * N as f64 + 0.5 * (N - 1) as f64;
+                assert_eq!((hi, lo), (want, -want), "N = {N}, largest row {top}");
+            }
+        }
+        check::<1>();
+        check::<2>();
+        check::<3>();
+        check::<4>();
+        check::<5>();
+        check::<6>();
+        check::<7>();
+        check::<8>();
+        check::<9>();
+        check::<10>();
+        check::<11>();
+        check::<12>();
+        check::<13>();
+        check::<14>();
+        check::<15>();
+        check::<16>();
+        assert_eq!(super::running_max(1.0, f64::NAN), 1.0);
+        assert_eq!(super::running_min(1.0, f64::NAN), 1.0);
     }
 
     #[test]

@@ -240,7 +240,10 @@ impl HinfController {
         // nalgebra's Schur with an iteration cap (configuration time only, not the hot path).
         let schur = nalgebra::Schur::try_new(closed, f64::EPSILON, 10_000)
             .ok_or(ConfigError::Riccati(RiccatiError::NoConvergence { stage: riccati::Stage::ClosedLoopQr }))?;
-        Ok(schur.complex_eigenvalues().iter().fold(0.0_f64, |m, z| m.max(libm::hypot(z.re, z.im))))
+        Ok(schur
+            .complex_eigenvalues()
+            .iter()
+            .fold(0.0_f64, |m, z| crate::float::running_max(m, libm::hypot(z.re, z.im))))
     }
 
     /// The feedforward torque τ_d of the reference (zero in `Paper` mode).

@@ -10,7 +10,7 @@
 pub mod baselines;
 pub mod control;
 pub mod filter;
-mod float;
+pub mod float;
 pub mod hinf;
 pub mod lifecycle;
 pub mod model;

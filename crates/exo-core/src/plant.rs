@@ -51,7 +51,7 @@ const PADE6: [f64; 7] = [1.0, 0.5, 5.0 / 44.0, 1.0 / 66.0, 1.0 / 792.0, 1.0 / 15
 /// overflowing result; the denominator D(X) is always invertible since ‖D(X) − I‖∞ < 1 for
 /// ‖X‖∞ ≤ ½.
 pub fn expm<const N: usize>(a: &SMatrix<f64, N, N>) -> Result<SMatrix<f64, N, N>, ModelError> {
-    let norm = a.row_iter().map(|r| r.iter().map(|v| v.abs()).sum::<f64>()).fold(0.0, f64::max);
+    let norm = a.row_iter().map(|r| r.iter().map(|v| v.abs()).sum::<f64>()).fold(0.0, crate::float::running_max);
     if !norm.is_finite() {
         return Err(ModelError::NonFinite);
     }

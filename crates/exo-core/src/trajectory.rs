@@ -233,7 +233,7 @@ pub fn spline_second_derivatives(
             thomas(h, |k| 2.0 * (h(k) + h(k + 1)), |k| h(k + 1), inner, cp);
         }
         SplineEnd::Periodic => {
-            let scale = y.iter().fold(1.0_f64, |s, v| s.max(v.abs()));
+            let scale = y.iter().fold(1.0_f64, |s, v| crate::float::running_max(s, v.abs()));
             if (y[0] - y[n - 1]).abs() > CLOSURE_TOL * scale {
                 return Err(invalid("y", y[n - 1] - y[0], "y[last] == y[0] for a periodic spline"));
             }

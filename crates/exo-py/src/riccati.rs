@@ -7,6 +7,7 @@
 //! here and raise `InputError`; r, ρ and rtol outside their ranges raise `ParameterError`; a
 //! solver failure raises `RiccatiError(message, reason)` with `.reason` the status name.
 
+use exo_core::float::running_max;
 use exo_core::riccati::{
     self, RhoSearch, RiccatiError, RiccatiReport, RiccatiSettings, SchurOrdering, MAX_DYN_INPUTS, MAX_DYN_ORDER,
 };
@@ -176,7 +177,7 @@ impl ColMajor {
 
 /// `name` must be symmetric: |m_ij − m_ji| ≤ 1e-12·max|m| (then it is symmetrized).
 fn check_symmetric(n: usize, v: &mut [f64], name: &str) -> PyResult<()> {
-    let big = v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let big = v.iter().fold(0.0f64, |m, x| running_max(m, x.abs()));
     for i in 0..n {
         for j in i + 1..n {
             let (a, b) = (v[i * n + j], v[j * n + i]);

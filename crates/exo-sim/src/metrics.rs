@@ -1,5 +1,6 @@
 //! Figures of merit of a run, from the sampled columns (sample k covers [k dt, (k + 1) dt)).
 
+use exo_core::float::{running_max, running_min};
 use exo_core::types::{Mat4, Vec2, Vec4};
 
 /// The settling band's floor: 0.5° \[rad\].
@@ -42,14 +43,17 @@ impl Tracking {
         let (x, x_ref, u, d_tilde) = (&x[..n], &x_ref[..n], &u[..n], &d_tilde[..n]);
         let angle_error = |k: usize, j: usize| x[k][2 * j] - x_ref[k][2 * j];
         let per_joint = |f: &dyn Fn(usize) -> f64| [f(0), f(1)];
-        let max_over = |g: &dyn Fn(usize) -> f64| (0..n).map(g).fold(f64::NAN, f64::max);
+        // NaN for no samples (`running_max` keeps a NaN start only until the first number).
+        let max_over = |g: &dyn Fn(usize) -> f64| {
+            (0..n).map(g).fold(f64::NAN, |m, v| if m.is_nan() { v } else { running_max(m, v) })
+        };
 
         let rms_error = per_joint(&|j| ((0..n).map(|k| angle_error(k, j).powi(2)).sum::<f64>() / n as f64).sqrt());
         let max_error = per_joint(&|j| max_over(&|k| angle_error(k, j).abs()));
         let settling_band = per_joint(&|j| {
-            let (lo, hi) = x_ref
-                .iter()
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| (lo.min(r[2 * j]), hi.max(r[2 * j])));
+            let (lo, hi) = x_ref.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| {
+                (running_min(lo, r[2 * j]), running_max(hi, r[2 * j]))
+            });
             (SETTLING_FRACTION * (hi - lo)).max(SETTLING_FLOOR)
         });
         let settling_time = per_joint(&|j| match (0..n).rev().find(|&k| angle_error(k, j).abs() > settling_band[j]) {

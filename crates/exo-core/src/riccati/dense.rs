@@ -11,6 +11,8 @@
 
 use core::ops::{Index, IndexMut};
 
+use crate::float::running_max;
+
 /// A read-only column-major view.
 #[derive(Clone, Copy)]
 pub(crate) struct MatRef<'a, const LD: usize, const NC: usize = LD> {
@@ -290,7 +292,7 @@ pub(crate) fn norm_one<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_, 
         for i in 0..rows {
             s += a[(i, j)].abs();
         }
-        best = best.max(s);
+        best = running_max(best, s);
     }
     best
 }
@@ -304,7 +306,7 @@ pub(crate) fn norm_inf<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_, 
         for j in 0..cols {
             s += a[(i, j)].abs();
         }
-        best = best.max(s);
+        best = running_max(best, s);
     }
     best
 }

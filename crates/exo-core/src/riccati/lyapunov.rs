@@ -22,6 +22,7 @@
 
 use super::dense::{self, MatMut, MatRef};
 use super::schur;
+use crate::float::running_max;
 
 /// Why a Lyapunov solve failed.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -106,7 +107,7 @@ pub(crate) fn solve_quasi_triangular<const LD: usize>(
     let mut tnorm = 0.0f64;
     for j in 0..n {
         for i in 0..n.min(j + 2) {
-            tnorm = tnorm.max(t[(i, j)].abs());
+            tnorm = running_max(tnorm, t[(i, j)].abs());
         }
     }
     let smin = (f64::EPSILON * tnorm).max(f64::MIN_POSITIVE / f64::EPSILON);
@@ -208,7 +209,7 @@ fn kronecker<const LD: usize>(
     let mut big = 0.0f64;
     for j in 0..n {
         for i in 0..n {
-            big = big.max(f[(i, j)].abs());
+            big = running_max(big, f[(i, j)].abs());
         }
     }
     // Only a numerically zero pivot is refused: a badly scaled but regular system has small

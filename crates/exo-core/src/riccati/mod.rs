@@ -741,7 +741,7 @@ pub fn care_weight_dyn(n: usize, m: usize, b: &[f64], r: &[f64], s: &mut [f64]) 
         for i in 0..m {
             sum += xm[(i, n + j)].abs();
         }
-        norm_inv = norm_inv.max(sum);
+        norm_inv = crate::float::running_max(norm_inv, sum);
     }
     if !(1.0 / (norm_r * norm_inv) >= 1e-14) {
         return Err(RiccatiError::InvalidArgument { what: "R is singular to working precision" });

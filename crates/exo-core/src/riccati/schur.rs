@@ -20,6 +20,7 @@
 //! sits on the diagonal of T.
 
 use super::dense::{binary_exponent, hypot, pow2, MatMut, MatRef};
+use crate::float::{running_max, running_min};
 
 const EPS: f64 = f64::EPSILON;
 const SAFMIN: f64 = f64::MIN_POSITIVE;
@@ -67,7 +68,7 @@ fn sum_squares(alpha: f64, x: &[f64]) -> (f64, bool) {
 /// would overflow or underflow.
 #[cold]
 fn scaled_norm(alpha: f64, x: &[f64]) -> f64 {
-    let big = x.iter().fold(alpha.abs(), |m, v| m.max(v.abs()));
+    let big = x.iter().fold(alpha.abs(), |m, v| running_max(m, v.abs()));
     if big == 0.0 || !big.is_finite() {
         return big;
     }
@@ -718,7 +719,7 @@ pub(crate) fn deflate_unstable<const LD: usize>(
     for g in groups {
         let (top, re) = deflate_group(n, h, z, rows, g.shifts, g.size, coupling_tol, sweeps)?;
         rows = top;
-        min_real = min_real.min(re);
+        min_real = running_min(min_real, re);
     }
     Ok((rows, min_real))
 }
@@ -804,7 +805,7 @@ fn sylvester_swap(d: &[[f64; 4]; 4], n1: usize, n2: usize) -> [[f64; 2]; 2] {
     }
     for row in k.iter().take(dim) {
         for v in row.iter().take(dim) {
-            big = big.max(v.abs());
+            big = running_max(big, v.abs());
         }
     }
     let smin = (EPS * big).max(SAFMIN / EPS);
@@ -973,7 +974,7 @@ pub(crate) fn swap_blocks<const LD: usize>(
     for (r, row) in d.iter_mut().enumerate().take(nd) {
         for (c, v) in row.iter_mut().enumerate().take(nd) {
             *v = t[(j1 + r, j1 + c)];
-            dnorm = dnorm.max(v.abs());
+            dnorm = running_max(dnorm, v.abs());
         }
     }
     let thresh = (10.0 * EPS * dnorm).max(SAFMIN / EPS);

@@ -6,6 +6,7 @@ use super::lyapunov::{KroneckerLu, LyapunovWork};
 use super::newton::{self, Counters, Equation, NewtonWork, ResidualWork};
 use super::schur;
 use super::{RiccatiError, RiccatiReport, RiccatiSettings, SchurOrdering, SolvePath, Stage, Unstable};
+use crate::float::{running_max, running_min};
 
 /// Stack storage of one solve of order NS: eight NS×NS blocks and four vectors.
 /// The MS×MS Hamiltonian and its Schur vectors (MS = 2·NS) live on the cold path's own stack
@@ -175,7 +176,7 @@ fn max_real_eigenvalue<const NS: usize>(
         .map_err(|()| RiccatiError::NoConvergence { stage: Stage::ClosedLoopQr })?;
     let mut m = f64::NEG_INFINITY;
     for i in 0..n {
-        m = m.max(t[(i, i)]);
+        m = running_max(m, t[(i, i)]);
     }
     Ok(m)
 }
@@ -193,8 +194,8 @@ fn eigen_range<const NS: usize>(
         .map_err(|()| RiccatiError::NoConvergence { stage: Stage::SymmetricEigen })?;
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in d.iter().take(n) {
-        lo = lo.min(*v);
-        hi = hi.max(*v);
+        lo = running_min(lo, *v);
+        hi = running_max(hi, *v);
     }
     Ok((lo, hi))
 }
@@ -560,7 +561,7 @@ fn schur_method<const NS: usize, const MS: usize>(
             for j in 0..n {
                 sum += rhs[(i, n + j)].abs();
             }
-            norm_inv = norm_inv.max(sum);
+            norm_inv = running_max(norm_inv, sum);
         }
         rcond = 1.0 / (norm_u11 * norm_inv);
         if !(rcond >= settings.min_rcond) {
@@ -729,7 +730,7 @@ fn order_by_swaps<const MS: usize>(
         if re < 0.0 {
             stable += 1;
         }
-        min_abs_real = min_abs_real.min(re.abs());
+        min_abs_real = running_min(min_abs_real, re.abs());
     }
     let unstable = |cause| RiccatiError::NoStabilizingSolution { cause, stable, order: n, min_abs_real, tolerance };
     if !(min_abs_real > tolerance) {
