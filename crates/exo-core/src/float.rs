@@ -40,8 +40,9 @@ pub(crate) fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
 /// `f64::max` skips it (`acc` starts at a number). Not `f64::max`: the LLVM of rustc 1.95 (22.1)
 /// vectorizes maxnum reductions, and with AVX enabled (`-C target-cpu=native`, x86-64-v3) it
 /// dropped the last iterations of loops of 9–11 and 13–15 trips — ‖U11‖∞ at n = 11 came out
-/// as the largest of its first 8 row sums (`scripts/same-bits.sh` found it). Reductions by
-/// compare and select compile right at every vector width.
+/// as the largest of its first 8 row sums (`scripts/same-bits.sh` found it,
+/// `scripts/maxnum-miscompile.rs` reproduces it). Reductions by compare and select compile
+/// right at every vector width.
 #[inline(always)]
 pub fn running_max(acc: f64, x: f64) -> f64 {
     if x > acc {
