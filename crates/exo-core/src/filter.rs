@@ -2,7 +2,8 @@
 //! ch. 11), for x(k+1) = F x(k) + G u(k) + w, y(k) = H x(k) + v, with bound θ ≥ 0 and weight W:
 //!
 //! - measurement update: D = [I − θ W P⁻ + Hᵀ R⁻¹ H P⁻]⁻¹, K = P⁻ D Hᵀ R⁻¹,
-//!   x̂ = x̂⁻ + K (y − H x̂⁻), and the posterior P = P⁻ D (symmetric: P = (P⁻⁻¹ − θW + HᵀR⁻¹H)⁻¹);
+//!   x̂ = x̂⁻ + K (y − H x̂⁻), and the posterior P = P⁻ D (symmetric: P = (P⁻⁻¹ − θW + HᵀR⁻¹H)⁻¹,
+//!   evaluated as MᵀM from the Cholesky factors of the existence check below, M = L_N⁻¹Lᵀ);
 //! - time update: x̂⁻(k+1) = F x̂(k) + G u(k) (the estimate, not the true state: the printed
 //!   eq. 71 is wrong), P⁻(k+1) = F P⁻ D Fᵀ + Q = F P Fᵀ + Q.
 //!
@@ -222,15 +223,30 @@ impl LinearHinfFilter {
         self.fallbacks = 0;
     }
 
-    /// Whether P⁻⁻¹ − θW + HᵀR⁻¹H ≻ 0, tested as I − θ LᵀWL + LᵀHᵀR⁻¹HL ≻ 0 with P⁻ = LLᵀ.
-    fn bound_exists(&self, theta: f64) -> bool {
+    /// The posterior covariance P = (P⁻⁻¹ − θW + HᵀR⁻¹H)⁻¹ = P⁻D and which θ it used. With
+    /// P⁻ = LLᵀ it is L N⁻¹ Lᵀ, N = I + Lᵀ(HᵀR⁻¹H − θW)L: N ≻ 0 is the existence condition, and
+    /// its Cholesky factor L_N gives P = MᵀM with M = L_N⁻¹Lᵀ (one triangular solve; symmetric
+    /// and positive definite by construction). A P⁻ that is only semidefinite has no L: the
+    /// bound cannot be checked, and the Kalman update (θ = 0) is taken in the D form.
+    fn posterior(&self) -> Option<(Mat4, UpdateKind)> {
+        let s = &self.settings;
         let Some(chol) = Cholesky::new(self.p) else {
-            return false;
+            let kind = if s.theta == 0.0 { UpdateKind::Nominal } else { UpdateKind::Fallback };
+            let d = (Mat4::identity() + self.information * self.p).try_inverse()?;
+            return Some((self.p * d, kind));
         };
         let l = chol.l();
-        let s = &self.settings;
-        let n = Mat4::identity() + l.transpose() * (self.information - s.w * theta) * l;
-        Cholesky::new((n + n.transpose()) * 0.5).is_some()
+        let factor = |theta: f64| {
+            let n = Mat4::identity() + l.transpose() * (self.information - s.w * theta) * l;
+            Cholesky::new((n + n.transpose()) * 0.5)
+        };
+        let bounded = if s.theta > 0.0 { factor(s.theta) } else { None };
+        let (n, kind) = match bounded {
+            Some(n) => (n, UpdateKind::Nominal),
+            None => (factor(0.0)?, if s.theta == 0.0 { UpdateKind::Nominal } else { UpdateKind::Fallback }),
+        };
+        let m = n.l().solve_lower_triangular(&l.transpose())?;
+        Some((m.tr_mul(&m), kind))
     }
 
     /// The measurement update with y = [θ1, θ2] (any H: y = Hx + v). A non-finite y is
@@ -239,17 +255,9 @@ impl LinearHinfFilter {
         if !finite(y) {
             return Err(FilterError::NonFiniteMeasurement);
         }
-        let s = &self.settings;
-        let (theta, kind) = if s.theta == 0.0 || self.bound_exists(s.theta) {
-            (s.theta, UpdateKind::Nominal)
-        } else {
-            (0.0, UpdateKind::Fallback)
-        };
-        let d_inv = Mat4::identity() + (self.information - s.w * theta) * self.p;
-        let d = d_inv.try_inverse().ok_or(FilterError::Numerical)?;
-        let p_post = self.p * d;
+        let (p_post, kind) = self.posterior().ok_or(FilterError::Numerical)?;
         let gain = p_post * self.ht_rinv;
-        let x = self.x + gain * (y - s.h * self.x);
+        let x = self.x + gain * (y - self.settings.h * self.x);
         let p = (p_post + p_post.transpose()) * 0.5;
         if !(finite(&x) && finite(&p)) {
             return Err(FilterError::Numerical);
@@ -426,6 +434,37 @@ mod tests {
         let Ok(mut kalman) = LinearHinfFilter::new(settings(), Vec4::zeros(), p0) else { unreachable!() };
         let Ok(_) = kalman.update(&Vec2::new(0.1, 0.2)) else { unreachable!() };
         assert_eq!(f.x(), kalman.x());
+    }
+
+    #[test]
+    fn factored_posterior_is_the_paper_d_form() {
+        // A full P⁻ and W: the Cholesky-factor evaluation against P⁻[I − θWP⁻ + HᵀR⁻¹HP⁻]⁻¹.
+        let g = Mat4::new(1.0, 0.2, -0.3, 0.1, 0.0, 0.9, 0.4, -0.2, 0.3, 0.0, 1.1, 0.5, -0.1, 0.6, 0.0, 0.7);
+        let p0 = g * g.transpose() * 0.5 + Mat4::identity() * 0.05;
+        let w = Mat4::from_diagonal(&Vec4::new(1.0, 2.0, 0.5, 1.5)) + Mat4::from_element(0.1);
+        let s = FilterSettings { theta: 0.3, w, ..settings() };
+        let Ok(mut f) = LinearHinfFilter::new(s, Vec4::zeros(), p0) else { unreachable!() };
+        assert_eq!(f.update(&Vec2::new(0.1, 0.2)), Ok(UpdateKind::Nominal));
+        let h = angle_measurement();
+        let d_inv = Mat4::identity() - w * p0 * 0.3 + h.transpose() * h * 100.0 * p0;
+        let Some(d) = d_inv.try_inverse() else { unreachable!() };
+        let expected = p0 * d;
+        assert!((f.p() - expected).abs().max() < 1e-14 * expected.abs().max());
+        assert_eq!(*f.p(), f.p().transpose());
+    }
+
+    #[test]
+    fn semidefinite_prior_takes_the_kalman_update() {
+        // P⁻ = diag(1, 0, 1, 0) has no Cholesky factor: the bound cannot be checked, so θ > 0
+        // falls back and θ = 0 is nominal; both give P⁻(I + HᵀR⁻¹HP⁻)⁻¹ = diag(1/101, 0, 1/101, 0).
+        let p0 = Mat4::from_diagonal(&Vec4::new(1.0, 0.0, 1.0, 0.0));
+        let expected = Mat4::from_diagonal(&Vec4::new(1.0 / 101.0, 0.0, 1.0 / 101.0, 0.0));
+        for (theta, kind) in [(0.0, UpdateKind::Nominal), (0.5, UpdateKind::Fallback)] {
+            let s = FilterSettings { theta, ..settings() };
+            let Ok(mut f) = LinearHinfFilter::new(s, Vec4::zeros(), p0) else { unreachable!() };
+            assert_eq!(f.update(&Vec2::new(0.1, 0.2)), Ok(kind));
+            assert!((f.p() - expected).abs().max() < 1e-17);
+        }
     }
 
     #[test]

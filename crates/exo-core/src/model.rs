@@ -174,13 +174,13 @@ impl Exoskeleton {
         }
         let (q, dq) = split(x);
         let (w1, w2) = (dq[0], dq[1]);
-        let (t, c1, c12) = Angles::with_cosines(&q);
+        let t = Angles::of(&q);
         let minv = self.inverse_mass(&self.mass_at(&t))?;
         let ddq = minv * (u - self.coriolis_at(&t, &dq) - self.gravity_at(&t));
 
         let (hs, hc) = (self.h * t.s2, self.h * t.c2);
-        let c12 = self.g_shank * c12;
-        let g_hip_c1 = self.g_hip * c1;
+        let c12 = self.g_shank * t.c12;
+        let g_hip_c1 = self.g_hip * t.c1;
 
         // ∂(C + G)/∂xᵢ for xᵢ = θ1, θ̇1, θ2, θ̇2.
         let dn_dtheta1 = Vector2::new(g_hip_c1 + c12, -c12);
@@ -209,36 +209,32 @@ impl Exoskeleton {
         let (q, dq) = split(x);
         let kinetic = 0.5 * dq.dot(&(self.mass_matrix(&q) * dq));
         let ExoParams { m1, m2, l1, l2, d1, d2, g, .. } = self.params;
-        let (_, c1, c12) = Angles::with_cosines(&q);
-        let y1 = (l1 + l2) - d1 * c1;
-        let y2 = (l1 + l2) - l1 * c1 - d2 * c12;
+        let t = Angles::of(&q);
+        let y1 = (l1 + l2) - d1 * t.c1;
+        let y2 = (l1 + l2) - l1 * t.c1 - d2 * t.c12;
         kinetic + g * (m1 * y1 + m2 * y2)
     }
 }
 
-/// sin θ1, sin θ2, cos θ2 and sin(θ1 − θ2): what M, C and G need. The forward dynamics runs
-/// ~10 times per tick (RK4 stages of the filter's prediction), so it takes no cosine it does not
-/// use: `sin`, one `sincos` (one argument reduction for θ2) and `sin`.
+/// The sines and cosines of θ1, θ2 and θ1 − θ2 that M, C, G and their derivatives need: one
+/// `sincos` per joint angle, the difference's by the angle-difference identities (as a rigid-body
+/// engine composes the joint rotations), not a third argument reduction — the forward dynamics
+/// runs ~10 times per tick (RK4 stages of the filter's prediction). The identities' absolute
+/// error is a few ε, that of `sin` at the rounded θ1 − θ2.
 struct Angles {
     s1: f64,
+    c1: f64,
     s2: f64,
     c2: f64,
     s12: f64,
+    c12: f64,
 }
 
 impl Angles {
     #[inline]
     fn of(q: &Vec2) -> Self {
-        let (s2, c2) = libm::sincos(q[1]);
-        Self { s1: libm::sin(q[0]), s2, c2, s12: libm::sin(q[0] - q[1]) }
-    }
-
-    /// The angles with cos θ1 and cos(θ1 − θ2) (the gravity terms' derivatives and the
-    /// potential energy), each sine and cosine pair from one `sincos`.
-    #[inline]
-    fn with_cosines(q: &Vec2) -> (Self, f64, f64) {
-        let ((s1, c1), (s2, c2), (s12, c12)) = (libm::sincos(q[0]), libm::sincos(q[1]), libm::sincos(q[0] - q[1]));
-        (Self { s1, s2, c2, s12 }, c1, c12)
+        let ((s1, c1), (s2, c2)) = (libm::sincos(q[0]), libm::sincos(q[1]));
+        Self { s1, c1, s2, c2, s12: s1 * c2 - c1 * s2, c12: c1 * c2 + s1 * s2 }
     }
 }
 
