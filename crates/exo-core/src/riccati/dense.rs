@@ -262,13 +262,7 @@ pub(crate) fn max_abs<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_, L
 /// Whether every entry of the leading `rows × cols` block is finite.
 #[inline]
 pub(crate) fn all_finite<const LD: usize>(rows: usize, cols: usize, a: MatRef<'_, LD>) -> bool {
-    let mut s = 0.0;
-    for j in 0..cols {
-        for i in 0..rows {
-            s += a[(i, j)] * 0.0;
-        }
-    }
-    s == 0.0
+    lane_sum::<LD>(rows, cols, |i, j| a[(i, j)] * 0.0) == 0.0
 }
 
 /// `a ← (a + aᵀ)/2` on the leading n×n block.
