@@ -74,13 +74,19 @@ pub fn angle_measurement() -> Mat2x4 {
     Mat2x4::new(1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0)
 }
 
+/// max |m_ij|, by compare and select ([`crate::float::running_max`]; nalgebra's `max()` folds
+/// with `f64::max`, whose vectorized reduction LLVM 22 miscompiles with AVX).
+fn largest_abs<const R: usize, const C: usize>(m: &SMatrix<f64, R, C>) -> f64 {
+    m.iter().fold(0.0, |acc, v| crate::float::running_max(acc, v.abs()))
+}
+
 /// The symmetric part of a finite, symmetric (to [`SYMMETRY_TOL`]) matrix.
 fn symmetric<const N: usize>(m: &SMatrix<f64, N, N>, field: &'static str) -> Result<SMatrix<f64, N, N>, ParamError> {
     if let Some(bad) = m.iter().find(|v| !v.is_finite()) {
         return Err(ParamError { field, value: *bad, allowed: "finite" });
     }
-    let asymmetry = (m - m.transpose()).abs().max();
-    if asymmetry > SYMMETRY_TOL * m.abs().max() {
+    let asymmetry = largest_abs(&(m - m.transpose()));
+    if asymmetry > SYMMETRY_TOL * largest_abs(m) {
         return Err(ParamError { field, value: asymmetry, allowed: "symmetric (the value is max |M - M^T|)" });
     }
     Ok((m + m.transpose()) * 0.5)
@@ -93,7 +99,7 @@ pub(crate) fn psd(m: &Mat4, field: &'static str) -> Result<Mat4, ParamError> {
     let allowed = "symmetric positive semidefinite (the value is the smallest eigenvalue)";
     let lowest = SymmetricEigen::try_new(s, f64::EPSILON, 1000)
         .map_or(f64::NAN, |e| e.eigenvalues.iter().copied().fold(f64::INFINITY, crate::float::running_min));
-    if lowest >= -SYMMETRY_TOL * s.abs().max() {
+    if lowest >= -SYMMETRY_TOL * largest_abs(&s) {
         Ok(s)
     } else {
         Err(ParamError { field, value: lowest, allowed })
