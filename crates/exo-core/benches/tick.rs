@@ -8,13 +8,13 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use common::{cold_controller_settings, controller_settings, filter_settings, gait, lifecycle_settings, model, DT};
+use common::{cold_controller_settings, controller_settings, filter_settings, lifecycle_settings, model, DT};
 use criterion::{criterion_group, criterion_main, Criterion};
 use exo_core::control::{JointController, RefPoint, StateEstimator, Trajectory};
 use exo_core::filter::HinfKalmanFilter;
 use exo_core::hinf::HinfController;
 use exo_core::lifecycle::{EffortCommand, ExoController, JointMeasurement};
-use exo_core::trajectory::{Multisine, Sine};
+use exo_core::trajectory::{gait, Multisine, Sine};
 use exo_core::types::{Mat4, Vec2, Vec4};
 use exo_core::{plant, Exoskeleton};
 

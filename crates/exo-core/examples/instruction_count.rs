@@ -17,6 +17,7 @@ use std::hint::black_box;
 use exo_core::control::Trajectory;
 use exo_core::lifecycle::{EffortCommand, ExoController, JointMeasurement};
 use exo_core::riccati::{self, RiccatiSettings};
+use exo_core::trajectory::gait;
 
 #[path = "../benches/common/mod.rs"]
 mod common;
@@ -51,7 +52,7 @@ fn main() {
         "tick" | "tick_cold" => {
             let controller =
                 if workload == "tick" { common::controller_settings() } else { common::cold_controller_settings() };
-            let gait = common::gait();
+            let gait = gait();
             let mut tick = ExoController::new(common::model(), gait);
             tick.configure(&common::lifecycle_settings(controller)).expect("configure");
             tick.activate(&gait.at(0.0).state()).expect("activate");

@@ -130,6 +130,18 @@ impl<S: AsRef<[Sine]>> Multisine<S> {
     }
 }
 
+/// Gait-like hip and knee motion at 0.9 Hz (the first two harmonics of a free-speed stride)
+/// around q = (0.2, 0.5) rad: the reference of the fixed-rate loop, the benchmarks and the
+/// real-time proofs (zero allocation, no panic).
+pub fn gait() -> Multisine<&'static [Sine; 2]> {
+    Multisine { offset: Vec2::new(0.2, 0.5), components: [&GAIT_HIP, &GAIT_KNEE] }
+}
+
+static GAIT_HIP: [Sine; 2] =
+    [Sine { amplitude: 0.35, frequency_hz: 0.9, phase: 0.0 }, Sine { amplitude: 0.05, frequency_hz: 1.8, phase: 0.5 }];
+static GAIT_KNEE: [Sine; 2] =
+    [Sine { amplitude: 0.45, frequency_hz: 0.9, phase: -1.2 }, Sine { amplitude: 0.15, frequency_hz: 1.8, phase: 0.3 }];
+
 impl<S: AsRef<[Sine]>> Trajectory for Multisine<S> {
     fn at(&self, t: f64) -> RefPoint {
         let mut p = RefPoint { q: self.offset, ..RefPoint::default() };

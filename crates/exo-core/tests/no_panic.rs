@@ -19,9 +19,7 @@ use exo_core::lifecycle::{EffortCommand, ExoController, JointMeasurement, Lifecy
 use exo_core::model::{join, split, Linearization};
 use exo_core::riccati::{self, RiccatiError, RiccatiReport, RiccatiSettings};
 use exo_core::safety::{Safe, SafetySettings};
-use exo_core::trajectory::{
-    spline_second_derivatives, CubicSpline, MinJerkSegment, MinJerkSteps, Multisine, Sine, SplineEnd,
-};
+use exo_core::trajectory::{gait, spline_second_derivatives, CubicSpline, MinJerkSegment, MinJerkSteps, SplineEnd};
 use exo_core::types::{Mat2, Mat4, Vec2, Vec4};
 use exo_core::{plant, ExoParams, Exoskeleton, ModelError};
 use no_panic::no_panic;
@@ -106,10 +104,6 @@ fn tick<T: Trajectory>(
     c.update(t, DT, y, out)
 }
 
-static HIP: [Sine; 2] =
-    [Sine { amplitude: 0.35, frequency_hz: 0.9, phase: 0.0 }, Sine { amplitude: 0.05, frequency_hz: 1.8, phase: 0.5 }];
-static KNEE: [Sine; 2] =
-    [Sine { amplitude: 0.45, frequency_hz: 0.9, phase: -1.2 }, Sine { amplitude: 0.15, frequency_hz: 1.8, phase: 0.3 }];
 static STEPS: [MinJerkSegment; 2] = [
     MinJerkSegment { t_start: 0.2, duration: 0.6, q_target: Vec2::new(0.6, 1.0) },
     MinJerkSegment { t_start: 1.2, duration: 0.6, q_target: Vec2::new(-0.2, 0.1) },
@@ -164,7 +158,7 @@ fn closed_loop<T: Trajectory + Copy>(reference: T, seconds: f64) -> Vec2 {
 
 #[test]
 fn the_lifecycle_tick_tracks_gait_steps_and_splines() {
-    let gait = ok(Multisine::new(Vec2::new(0.2, 0.5), [&HIP, &KNEE]));
+    let gait = gait();
     let steps = ok(MinJerkSteps::new(Vec2::zeros(), &STEPS));
     let t: Vec<f64> = (0..=20).map(|k| 0.1 * k as f64).collect();
     let hip: Vec<f64> = t.iter().map(|&s| 0.3 * (std::f64::consts::PI * s).sin()).collect();

@@ -14,7 +14,7 @@ use exo_core::filter::FilterSettings;
 use exo_core::hinf::HinfSettings;
 use exo_core::lifecycle::{EffortCommand, ExoController, JointMeasurement, LifecycleSettings, UpdateStatus};
 use exo_core::model::join;
-use exo_core::trajectory::{MinJerkSegment, MinJerkSteps, Multisine, Sine};
+use exo_core::trajectory::{gait, MinJerkSegment, MinJerkSteps};
 use exo_core::types::{Mat2, Mat4, Vec2, Vec4};
 use exo_core::{plant, ExoParams, Exoskeleton};
 
@@ -58,11 +58,6 @@ static GLOBAL: Counting = Counting;
 
 const DT: f64 = 1e-3;
 
-/// Gait-like hip and knee motion at 0.9 Hz (the first harmonics of a free-speed stride).
-static HIP: [Sine; 2] =
-    [Sine { amplitude: 0.35, frequency_hz: 0.9, phase: 0.0 }, Sine { amplitude: 0.05, frequency_hz: 1.8, phase: 0.5 }];
-static KNEE: [Sine; 2] =
-    [Sine { amplitude: 0.45, frequency_hz: 0.9, phase: -1.2 }, Sine { amplitude: 0.15, frequency_hz: 1.8, phase: 0.3 }];
 static STEPS: [MinJerkSegment; 3] = [
     MinJerkSegment { t_start: 0.5, duration: 0.8, q_target: Vec2::new(0.6, 1.0) },
     MinJerkSegment { t_start: 2.0, duration: 0.8, q_target: Vec2::new(-0.2, 0.1) },
@@ -117,10 +112,7 @@ fn control_ticks_and_plant_steps_allocate_nothing() {
         Ok(m) => m,
         Err(e) => panic!("{e}"),
     };
-    let gait = match Multisine::new(Vec2::new(0.2, 0.5), [&HIP, &KNEE]) {
-        Ok(t) => t,
-        Err(e) => panic!("{e}"),
-    };
+    let gait = gait();
     let steps = match MinJerkSteps::new(Vec2::new(0.0, 0.0), &STEPS) {
         Ok(t) => t,
         Err(e) => panic!("{e}"),

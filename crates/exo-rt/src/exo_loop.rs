@@ -9,20 +9,14 @@ use exo_core::hinf::HinfSettings;
 use exo_core::lifecycle::{
     EffortCommand, ExoController, JointMeasurement, LifecycleError, LifecycleSettings, UpdateStatus,
 };
-use exo_core::trajectory::{Multisine, Sine};
+use exo_core::trajectory::{gait, Multisine, Sine};
 use exo_core::types::{Mat2, Mat4, Vec2, Vec4};
 use exo_core::{plant, ExoParams, Exoskeleton};
 use serde::Serialize;
 
 use crate::{now_ns, run_fixed_rate, LoopOptions, LoopStats, PeriodicTask, Summary};
 
-/// Gait-like hip and knee motion at 0.9 Hz (the first two harmonics of a free-speed stride).
-static HIP: [Sine; 2] =
-    [Sine { amplitude: 0.35, frequency_hz: 0.9, phase: 0.0 }, Sine { amplitude: 0.05, frequency_hz: 1.8, phase: 0.5 }];
-static KNEE: [Sine; 2] =
-    [Sine { amplitude: 0.45, frequency_hz: 0.9, phase: -1.2 }, Sine { amplitude: 0.15, frequency_hz: 1.8, phase: 0.3 }];
-
-/// The reference of the loop: [`HIP`] and [`KNEE`].
+/// The reference of the loop: [`exo_core::trajectory::gait`].
 type Gait = Multisine<&'static [Sine; 2]>;
 
 /// The report of one loop run.
@@ -106,7 +100,7 @@ impl PeriodicTask for ControlTask {
 /// [`PeriodicTask::prepare`]), so that the timed update starts with warm caches.
 pub fn run(options: &LoopOptions, prewarm: bool) -> Result<ExoLoopReport, LifecycleError> {
     let model = Exoskeleton::new(ExoParams::adult_default()).map_err(LifecycleError::Parameter)?;
-    let reference = Multisine::new(Vec2::new(0.2, 0.5), [&HIP, &KNEE]).map_err(LifecycleError::Parameter)?;
+    let reference = gait();
     let mut controller = ExoController::new(model, reference);
     controller.configure(&default_settings(options.rate_hz))?;
     let x0 = reference.at(0.0).state();

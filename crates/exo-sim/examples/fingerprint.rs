@@ -18,7 +18,7 @@ use exo_core::filter::{FilterSettings, HinfKalmanFilter};
 use exo_core::hinf::{HinfController, HinfSettings, Mode};
 use exo_core::riccati::{self, RhoSearch, RiccatiSettings};
 use exo_core::safety::{Safe, SafetySettings};
-use exo_core::trajectory::{MinJerkSegment, MinJerkSteps, Multisine, Sine};
+use exo_core::trajectory::{gait, MinJerkSegment, MinJerkSteps};
 use exo_core::types::{Mat2, Mat4, Vec2, Vec4};
 use exo_core::{ExoParams, Exoskeleton};
 use exo_sim::{Disturbance, SimConfig, SimResult};
@@ -71,10 +71,6 @@ impl Lcg {
     }
 }
 
-static HIP: [Sine; 2] =
-    [Sine { amplitude: 0.35, frequency_hz: 0.9, phase: 0.0 }, Sine { amplitude: 0.05, frequency_hz: 1.8, phase: 0.5 }];
-static KNEE: [Sine; 2] =
-    [Sine { amplitude: 0.45, frequency_hz: 0.9, phase: -1.2 }, Sine { amplitude: 0.15, frequency_hz: 1.8, phase: 0.3 }];
 static STEPS: [MinJerkSegment; 2] = [
     MinJerkSegment { t_start: 0.1, duration: 0.5, q_target: Vec2::new(0.5, 0.8) },
     MinJerkSegment { t_start: 1.0, duration: 0.4, q_target: Vec2::new(-0.2, 0.3) },
@@ -82,7 +78,7 @@ static STEPS: [MinJerkSegment; 2] = [
 
 fn closed_loop_runs(fp: &mut Fingerprint) {
     let model = Exoskeleton::new(ExoParams::adult_default()).expect("default parameters");
-    let gait = Multisine::new(Vec2::new(0.2, 0.5), [&HIP, &KNEE]).expect("gait");
+    let gait = gait();
     let steps = MinJerkSteps::new(Vec2::zeros(), &STEPS).expect("steps");
     let references: [&dyn Trajectory; 2] = [&gait, &steps];
     let config = SimConfig {

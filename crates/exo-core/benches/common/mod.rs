@@ -8,7 +8,6 @@ use exo_core::filter::FilterSettings;
 use exo_core::hinf::HinfSettings;
 use exo_core::lifecycle::LifecycleSettings;
 use exo_core::riccati::{self, RiccatiSettings};
-use exo_core::trajectory::{Multisine, Sine};
 use exo_core::types::{Mat2, Mat4, Vec2, Vec4};
 use exo_core::{ExoParams, Exoskeleton};
 
@@ -39,11 +38,6 @@ pub fn riccati_problem() -> (Mat4, Mat4, Mat4, Mat4, Mat4) {
 
 /// The control period: 1 kHz.
 pub const DT: f64 = 1e-3;
-/// The gait-like reference: two harmonics per joint.
-pub static HIP: [Sine; 2] =
-    [Sine { amplitude: 0.35, frequency_hz: 0.9, phase: 0.0 }, Sine { amplitude: 0.05, frequency_hz: 1.8, phase: 0.5 }];
-pub static KNEE: [Sine; 2] =
-    [Sine { amplitude: 0.45, frequency_hz: 0.9, phase: -1.2 }, Sine { amplitude: 0.15, frequency_hz: 1.8, phase: 0.3 }];
 
 pub fn model() -> Exoskeleton {
     Exoskeleton::new(ExoParams::adult_default()).expect("default parameters")
@@ -68,11 +62,6 @@ pub fn cold_controller_settings() -> HinfSettings {
         riccati: exo_core::riccati::RiccatiSettings { warm_tol: 0.0, max_newton_steps: 1, ..warm.riccati },
         ..warm
     }
-}
-
-/// The reference of the tick benchmarks.
-pub fn gait() -> Multisine<&'static [Sine; 2]> {
-    Multisine::new(Vec2::new(0.2, 0.5), [&HIP, &KNEE]).expect("reference")
 }
 
 /// The lifecycle settings of the tick benchmarks around `controller`.
