@@ -91,8 +91,9 @@ pub(crate) fn larfg(alpha: &mut f64, x: &mut [f64]) -> f64 {
     }
     let a = *alpha;
     let (s, safe) = sum_squares(a, x);
+    // Inside the safe range √s is positive and finite; only the rescaled norm needs the check.
     let norm = if safe { crate::float::sqrt(s) } else { scaled_norm(a, x) };
-    if !(norm > 0.0) || !norm.is_finite() {
+    if !safe && (!(norm > 0.0) || !norm.is_finite()) {
         return 0.0;
     }
     let beta = -f64::copysign(norm, a);
@@ -376,7 +377,9 @@ fn sweep<const LD: usize>(
             }
         }
         let mut alpha = v[0];
-        let t1 = larfg(&mut alpha, v.get_mut(1..nr).unwrap_or_default());
+        // The reflector's length a constant in each arm, so that larfg's loops unroll.
+        let [_, tail @ ..] = &mut v;
+        let t1 = if nr == 3 { larfg(&mut alpha, tail) } else { larfg(&mut alpha, &mut tail[..1]) };
         v[0] = alpha;
         if k > m {
             h[(k, k - 1)] = v[0];
