@@ -108,7 +108,9 @@ pub(crate) fn polynomial_roots<const LD: usize>(
     while d > 2 {
         let current = work.get(..d).ok_or(())?;
         let z = laguerre(current, Complex::new(0.0, 0.0)).ok_or(())?;
-        let z = laguerre(original, z).ok_or(())?;
+        // Polished on the undeflated polynomial; the first root was found on it already (the
+        // polish would return it unchanged: its first step repeats the last one's test).
+        let z = if d == deg { z } else { laguerre(original, z).ok_or(())? };
         let mut quotient = [0.0f64; LD];
         if z.im.abs() <= 4.0 * f64::EPSILON * z.re.abs() {
             // Divide by (x − r): b_{d−1} = 1, b_{j−1} = a_j + r b_j.

@@ -313,6 +313,25 @@ fn negligible_subdiagonal<const LD: usize>(n: usize, h: MatRef<'_, LD>, k: usize
     ba * (ab / s) <= smlnum.max(EPS * (bb * (aa / s)))
 }
 
+/// The top row of the active block that ends at row `i`: the largest k in lo+1..=i whose
+/// subdiagonal entry is negligible ([`negligible_subdiagonal`]), or `lo` when none is. A first
+/// pass over the whole diagonal (constant indices for a whole-array `h`) marks the entries that
+/// fail that test's first comparisons — above the underflow level and above ε times their two
+/// diagonal neighbours (a nonzero sum) — so that the full test runs only where it may pass.
+fn block_top<const LD: usize>(n: usize, h: MatRef<'_, LD>, i: usize, lo: usize) -> usize {
+    let smlnum = SAFMIN * (n as f64 / EPS);
+    let mut coupled = [false; LD];
+    for k in 1..n.min(LD) {
+        let (sub, tst) = (h[(k, k - 1)].abs(), h[(k - 1, k - 1)].abs() + h[(k, k)].abs());
+        coupled[k] = sub > smlnum && tst != 0.0 && sub > EPS * tst;
+    }
+    let mut k = i;
+    while k > lo && (coupled.get(k).copied().unwrap_or(false) || !negligible_subdiagonal(n, h, k)) {
+        k -= 1;
+    }
+    k
+}
+
 /// One implicit double-shift QR sweep on the active block l..=i of the Hessenberg `h`, with the
 /// shifts [re₁, im₁, re₂, im₂] (a real pair or a complex-conjugate pair); the reflectors are
 /// applied from the left to the columns up to i2 (the whole matrix for the Schur form, the
@@ -447,11 +466,7 @@ pub(crate) fn hqr<const LD: usize>(
         let mut converged = false;
         for _its in 0..=itmax {
             // Look for a single small subdiagonal element.
-            let mut k = i;
-            while k > l && !negligible_subdiagonal(n, h.rb(), k) {
-                k -= 1;
-            }
-            l = k;
+            l = block_top(n, h.rb(), i, l);
             if l > 0 {
                 h[(l, l - 1)] = 0.0;
             }
@@ -752,10 +767,7 @@ fn deflate_group<const LD: usize>(
             break;
         }
         // The active block l..=i ends above the lowest negligible subdiagonal entry.
-        let mut l = i;
-        while l > 0 && !negligible_subdiagonal(n, h.rb(), l) {
-            l -= 1;
-        }
+        let l = block_top(n, h.rb(), i, 0);
         if l > 0 {
             h[(l, l - 1)] = 0.0;
         }
