@@ -43,6 +43,8 @@ pub(crate) struct LyapunovInfo {
 /// Largest order solved by the symmetric Kronecker form.
 pub(crate) const KRONECKER_MAX_ORDER: usize = 4;
 const KDIM: usize = KRONECKER_MAX_ORDER * (KRONECKER_MAX_ORDER + 1) / 2;
+// `eliminate` updates pairs of rows up to an even end inside the storage.
+const _: () = assert!(KDIM % 2 == 0);
 
 /// Workspace of a Lyapunov solve: three n×n blocks, and the last Kronecker factorization
 /// (for [`resolve`]).
@@ -242,17 +244,18 @@ const fn kronecker_dim<const LD: usize>() -> usize {
 /// By columns of U: each unknown, once known, is eliminated from all the rows above at once
 /// (independent lanes), so the chain of dependent operations is two multiplications and a
 /// subtraction per unknown (the pivots' reciprocals are at hand), where the row-by-row dot
-/// products chained every product and a division.
+/// products chained every product and a division. As in `eliminate`, the rows above an odd
+/// r are updated in pairs, row r itself included and then overwritten with its value.
 #[allow(clippy::needless_range_loop)] // as in `eliminate`: the index loops unroll, iterators did not
 fn back_substitute<const LD: usize>(lu: &KroneckerLu, x: &mut MatMut<'_, LD>) {
     let (k, dim) = (&lu.k, kronecker_dim::<LD>());
     let mut sol = k[KDIM];
     for r in (0..dim).rev() {
         let v = sol[r] * lu.inv_pivot[r];
-        sol[r] = v;
-        for i in 0..r {
+        for i in 0..(r + 1) & !1 {
             sol[i] -= k[r][i] * v;
         }
+        sol[r] = v;
     }
     let n = LD.min(KRONECKER_MAX_ORDER);
     for j in 0..n {
@@ -285,13 +288,16 @@ pub(crate) fn resolve<const LD: usize>(
             b[packed(i, j)] = c[(i, j)];
         }
     }
-    // The row interchanges and eliminations in the order `eliminate` applied them.
+    // The row interchanges and eliminations in the order `eliminate` applied them (in pairs of
+    // rows as there: the rows from `col & !1` to `col` put back, those from `dim` on unread).
     for col in 0..dim {
         b.swap(col, lu.piv[col].min(KDIM - 1));
-        let top = b[col];
-        for r in col + 1..dim {
-            b[r] -= lu.k[col][r] * top;
+        let start = col & !1;
+        let kept = (b[start], b[col]);
+        for r in start..(dim + 1) & !1 {
+            b[r] -= lu.k[col][r] * kept.1;
         }
+        (b[start], b[col]) = kept;
     }
     lu.k[KDIM] = b;
     back_substitute(lu, x);
@@ -336,12 +342,25 @@ fn eliminate<const COL: usize>(
     }
     // Columns right of the pivot and the right-hand side. The multiplier columns left of it are
     // not interchanged again: [`resolve`] replays the interchanges and eliminations in order.
+    //
+    // The update runs from an even row to an even end, so that it vectorizes in pairs of rows
+    // (the compiler leaves the odd-length column below the pivot scalar), with zero multipliers
+    // outside COL + 1..dim: the one or two rows it covers at or above the pivot are put back as
+    // they were (exactly: no signed zero or NaN from 0·top survives), and the rows from `dim`
+    // on are storage the solve never reads.
+    let (start, end) = (COL & !1, (dim + 1) & !1);
+    let mut m = [0.0f64; KDIM];
+    for r in COL + 1..dim {
+        m[r] = multipliers[r];
+    }
     for column in rest.iter_mut() {
         column.swap(COL, row);
         let top = column[COL];
-        for r in COL + 1..dim {
-            column[r] -= multipliers[r] * top;
+        let kept = (column[start], column[COL]);
+        for r in start..end {
+            column[r] -= m[r] * top;
         }
+        (column[start], column[COL]) = kept;
     }
     Ok(())
 }
