@@ -44,7 +44,7 @@ pub(crate) struct LyapunovInfo {
 pub(crate) const KRONECKER_MAX_ORDER: usize = 4;
 const KDIM: usize = KRONECKER_MAX_ORDER * (KRONECKER_MAX_ORDER + 1) / 2;
 // `eliminate` updates pairs of rows up to an even end inside the storage.
-const _: () = assert!(KDIM % 2 == 0);
+const _: () = assert!(KDIM & 1 == 0);
 
 /// Workspace of a Lyapunov solve: three n×n blocks, and the last Kronecker factorization
 /// (for [`resolve`]).
@@ -350,9 +350,7 @@ fn eliminate<const COL: usize>(
     // on are storage the solve never reads.
     let (start, end) = (COL & !1, (dim + 1) & !1);
     let mut m = [0.0f64; KDIM];
-    for r in COL + 1..dim {
-        m[r] = multipliers[r];
-    }
+    m[COL + 1..dim].copy_from_slice(&multipliers[COL + 1..dim]);
     for column in rest.iter_mut() {
         column.swap(COL, row);
         let top = column[COL];
