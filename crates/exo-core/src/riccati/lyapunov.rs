@@ -194,19 +194,12 @@ fn kronecker<const LD: usize>(
 ) -> Result<(), LyapunovError> {
     let n = LD.min(KRONECKER_MAX_ORDER);
     let dim = kronecker_dim::<LD>();
-    // Row (i, j), i ≤ j: Σ_l F_li x_lj + Σ_l x_il F_lj = C_ij.
     let KroneckerLu { k, piv, inv_pivot, .. } = lu;
     *k = [[0.0f64; KDIM]; KDIM + 1];
-    for j in 0..n {
-        for i in 0..=j {
-            let row = packed(i, j);
-            for l in 0..n {
-                k[packed(l, j)][row] += f[(l, i)];
-                k[packed(i, l)][row] += f[(l, j)];
-            }
-            k[KDIM][row] = c[(i, j)];
-        }
-    }
+    equations::<0, LD>(f, c, k);
+    equations::<1, LD>(f, c, k);
+    equations::<2, LD>(f, c, k);
+    equations::<3, LD>(f, c, k);
     // Scale of the system: every coefficient is a sum of at most 4 entries of F.
     let mut big = 0.0f64;
     for j in 0..n {
@@ -232,6 +225,25 @@ fn kronecker<const LD: usize>(
     lu.dim = dim;
     back_substitute(lu, x);
     Ok(())
+}
+
+/// The rows (i, J), i ≤ J, of the symmetric Kronecker system of [`kronecker`] (into the zeroed
+/// `k`): Σ_l F_li x_lJ + Σ_l x_il F_lJ = C_iJ. J a constant of each call, so that the loops
+/// unroll and every index is a constant; nothing when J ≥ n.
+#[inline(always)]
+fn equations<const J: usize, const LD: usize>(f: MatRef<'_, LD>, c: MatRef<'_, LD>, k: &mut [[f64; KDIM]; KDIM + 1]) {
+    let n = LD.min(KRONECKER_MAX_ORDER);
+    if J >= n {
+        return;
+    }
+    for i in 0..=J {
+        let row = packed(i, J);
+        for l in 0..n {
+            k[packed(l, J)][row] += f[(l, i)];
+            k[packed(i, l)][row] += f[(l, J)];
+        }
+        k[KDIM][row] = c[(i, J)];
+    }
 }
 
 /// The system's order at n = LD ≤ 4: a compile-time constant, so that the loops over it unroll.
