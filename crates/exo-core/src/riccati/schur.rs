@@ -251,35 +251,56 @@ fn reduce_to_hessenberg<const LD: usize>(n: usize, h: &mut MatMut<'_, LD>, mut z
             }
         }
     }
-    for k in 0..n.saturating_sub(2) {
-        let mut alpha = h[(k + 1, k)];
-        let tau = larfg(&mut alpha, h.col_mut(k, k + 2, n));
-        if tau != 0.0 {
-            // v = [1, h[k+2.., k]]: H[k+1.., k+1..] from the left, H[.., k+1..] and Z[.., k+1..]
-            // from the right.
-            let mut v = [0.0f64; LD];
-            v[0] = 1.0;
-            for i in k + 2..n {
-                v[i - k - 1] = h[(i, k)];
-            }
-            let v = &v[..n - k - 1];
-            for j in k + 1..n {
-                let col = h.col_mut(j, k + 1, n);
-                let dot: f64 = col.iter().zip(v).map(|(x, y)| x * y).sum();
-                let s = tau * dot;
-                for (x, y) in col.iter_mut().zip(v) {
-                    *x -= s * y;
-                }
-            }
-            reflect_right_axpy(h, v, tau, 0, n, k + 1);
-            if let Some(z) = z.as_deref_mut() {
-                reflect_right_axpy(z, v, tau, 0, n, k + 1);
-            }
+    if n == LD && LD <= 8 {
+        // The real-time orders (the Hamiltonian of n ≤ 4): each step's column a constant too,
+        // so that its reflector's loops have constant lengths and unroll.
+        hessenberg_step(0, LD, h, z.as_deref_mut());
+        hessenberg_step(1, LD, h, z.as_deref_mut());
+        hessenberg_step(2, LD, h, z.as_deref_mut());
+        hessenberg_step(3, LD, h, z.as_deref_mut());
+        hessenberg_step(4, LD, h, z.as_deref_mut());
+        hessenberg_step(5, LD, h, z.as_deref_mut());
+    } else {
+        for k in 0..n.saturating_sub(2) {
+            hessenberg_step(k, n, h, z.as_deref_mut());
         }
-        h[(k + 1, k)] = alpha;
+    }
+}
+
+/// Step k of [`reduce_to_hessenberg`] (nothing when k + 2 ≥ n): the reflector that zeroes
+/// column k below its subdiagonal, applied to H from both sides and to Z from the right.
+#[inline(always)]
+fn hessenberg_step<const LD: usize>(k: usize, n: usize, h: &mut MatMut<'_, LD>, z: Option<&mut MatMut<'_, LD>>) {
+    if k + 2 >= n {
+        return;
+    }
+    let mut alpha = h[(k + 1, k)];
+    let tau = larfg(&mut alpha, h.col_mut(k, k + 2, n));
+    if tau != 0.0 {
+        // v = [1, h[k+2.., k]]: H[k+1.., k+1..] from the left, H[.., k+1..] and Z[.., k+1..]
+        // from the right.
+        let mut v = [0.0f64; LD];
+        v[0] = 1.0;
         for i in k + 2..n {
-            h[(i, k)] = 0.0;
+            v[i - k - 1] = h[(i, k)];
         }
+        let v = &v[..n - k - 1];
+        for j in k + 1..n {
+            let col = h.col_mut(j, k + 1, n);
+            let dot: f64 = col.iter().zip(v).map(|(x, y)| x * y).sum();
+            let s = tau * dot;
+            for (x, y) in col.iter_mut().zip(v) {
+                *x -= s * y;
+            }
+        }
+        reflect_right_axpy(h, v, tau, 0, n, k + 1);
+        if let Some(z) = z {
+            reflect_right_axpy(z, v, tau, 0, n, k + 1);
+        }
+    }
+    h[(k + 1, k)] = alpha;
+    for i in k + 2..n {
+        h[(i, k)] = 0.0;
     }
 }
 
