@@ -264,7 +264,7 @@ fn back_substitute<const LD: usize>(lu: &KroneckerLu, x: &mut MatMut<'_, LD>) {
     let mut sol = k[KDIM];
     for r in (0..dim).rev() {
         let v = sol[r] * lu.inv_pivot[r];
-        for i in 0..(r + 1) & !1 {
+        for i in 0..((r + 1) & !1) {
             sol[i] -= k[r][i] * v;
         }
         sol[r] = v;
@@ -306,7 +306,7 @@ pub(crate) fn resolve<const LD: usize>(
         b.swap(col, lu.piv[col].min(KDIM - 1));
         let start = col & !1;
         let kept = (b[start], b[col]);
-        for r in start..(dim + 1) & !1 {
+        for r in start..((dim + 1) & !1) {
             b[r] -= lu.k[col][r] * kept.1;
         }
         (b[start], b[col]) = kept;
