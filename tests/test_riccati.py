@@ -653,6 +653,49 @@ def test_general_L_and_B_shapes():
     assert rel(P6, scipy_hinf(A6, B6, Q6, 0.01, rho6)) <= AGREE
 
 
+def test_every_memory_layout_reads_the_same_matrix():
+    """C order (read in place), Fortran order, strided views and nested lists give the same bits;
+    L = None and an explicit L = I give the same weight and so the same P."""
+    rng = np.random.default_rng(11)
+    A, B, Q = random_system(rng, n=4, m=2)
+    Q[0, 1] += 1e-14  # symmetric to 1e-12 relative: symmetrized the same way in every layout
+    rho = 2 * exohinf.rho_min(A, B, Q, 0.01)
+    P = exohinf.hinf_care(A, B, Q, 0.01, rho)
+    assert P.flags.c_contiguous and P.shape == (4, 4)
+
+    def strided(M):
+        big = np.zeros((2 * M.shape[0], 3 * M.shape[1]))
+        big[::2, ::3] = M
+        return big[::2, ::3]
+
+    for layout in (np.asfortranarray, strided, np.ndarray.tolist):
+        Al, Bl, Ql = layout(A), layout(B), layout(Q)
+        if layout is not np.ndarray.tolist:
+            assert not Al.flags.c_contiguous
+        np.testing.assert_array_equal(exohinf.hinf_care(Al, Bl, Ql, 0.01, rho), P)
+        np.testing.assert_array_equal(exohinf.hinf_care(A, B, Q, 0.01, rho, warm_start=layout(P)),
+                                      exohinf.hinf_care(A, B, Q, 0.01, rho, warm_start=P))
+        np.testing.assert_array_equal(exohinf.care(Al, Bl, Ql, layout(np.eye(2))), exohinf.care(A, B, Q, np.eye(2)))
+    np.testing.assert_array_equal(exohinf.hinf_care(A, B, Q, 0.01, rho, np.eye(4)), P)
+    np.testing.assert_array_equal(exohinf.hinf_care(A, B, Q, 0.01, rho, strided(np.eye(4))), P)
+    assert exohinf.rho_min(A, B, Q, 0.01, np.eye(4)) == exohinf.rho_min(A, B, Q, 0.01)
+    # The fixed-size readers (here the controller's 4×4 L) as well.
+    L = np.eye(4) + 0.1 * np.triu(np.ones((4, 4)), 1)
+    for layout in (np.asarray, np.asfortranarray, strided):
+        ctrl = exohinf.HinfController(EXO, np.eye(4), 0.01, 5.0, L=layout(L))
+        np.testing.assert_array_equal(ctrl.L, L)
+    # A non-finite entry is named by its row-major index in every layout.
+    Ab = A.copy()
+    Ab[1, 2] = np.nan
+    for layout in (np.asarray, np.asfortranarray, strided):
+        with pytest.raises(exohinf.InputError, match="A: entry 6 is NaN"):
+            exohinf.hinf_care(layout(Ab), B, Q, 0.01, rho)
+    Qb = Q.copy()
+    Qb[2, 0] = 7.0
+    with pytest.raises(exohinf.InputError, match=r"Q\[0,2\] = [-0-9.e]+ but Q\[2,0\] = 7$"):
+        exohinf.hinf_care(A, B, np.asfortranarray(Qb), 0.01, rho)
+
+
 # --- argument errors --------------------------------------------------------------------------
 
 

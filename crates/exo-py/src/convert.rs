@@ -5,8 +5,8 @@
 //! float64; any other dtype (complex, strings, objects, dates) is refused rather than cast. A
 //! wrong shape, an unusable dtype or a NaN/Inf raises `exohinf.InputError` naming the argument.
 //!
-//! A float64 ndarray, the usual input, is read by [`read`] without any NumPy call, in one
-//! memcpy; the callers keep the values in fixed-size (stack) storage.
+//! A float64 ndarray, the usual input, is read without any NumPy call or allocation, straight
+//! into the caller's fixed-size (stack) storage.
 
 use nalgebra::SMatrix;
 use numpy::ndarray::ArrayView2;
@@ -52,33 +52,42 @@ fn as_float_array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Bound<'p
         .map_err(|e| error(Kind::Input, format!("{name}: cannot be read as a float64 array ({e})")))
 }
 
-/// Hands the shape and the row-major values of `obj` to `take`, after the dtype check and,
-/// when `finite`, the check that every entry is finite. The values are one memcpy of a
-/// C-contiguous array (this small allocation costs less than the borrow tracking a
-/// `PyReadonlyArray` would add), an element-wise copy of any other.
-fn read<R>(
-    obj: &Bound<'_, PyAny>,
+/// `copy` applied to the row-major entries of `array`, with the index and value of the first
+/// non-finite one when `finite`. `copy` must only copy: for a C-contiguous array (the usual
+/// input) it reads NumPy's memory itself, with no allocation; any other layout is gathered
+/// first.
+fn with_row_major<R>(
+    array: &Bound<'_, PyArrayDyn<f64>>,
     name: &str,
     finite: bool,
-    take: impl FnOnce(&[usize], Vec<f64>) -> PyResult<R>,
+    copy: impl FnOnce(&[f64]) -> R,
 ) -> PyResult<R> {
-    let array = as_float_array(obj, name)?;
-    let values = match array.is_c_contiguous().then(|| array.to_vec()) {
-        Some(Ok(values)) => values,
-        _ => array.to_owned_array().iter().copied().collect(),
+    let first_bad = |values: &[f64]| {
+        // One pass without an early exit (it vectorizes); the search only when it failed.
+        let all_finite = values.iter().fold(true, |ok, v| ok & v.is_finite());
+        (!all_finite).then(|| values.iter().position(|v| !v.is_finite()).map(|i| (i, values[i]))).flatten()
     };
-    if finite {
-        if let Some(bad) = values.iter().position(|v| !v.is_finite()) {
-            return Err(error(
-                Kind::Input,
-                format!("{name}: entry {bad} is {} (all entries must be finite)", values[bad]),
-            ));
+    // `as_slice` also accepts Fortran order, whose memory is not the row-major entries.
+    let c_order = array.is_c_contiguous();
+    // SAFETY: the slice lives only while `copy` and the finiteness scan run, pure Rust with the
+    // GIL held, so no Python code can write the array meanwhile; no Rust reference into a NumPy
+    // array's data outlives a call of this crate. (rust-numpy's `to_vec` relies on the same;
+    // its borrow tracking, `try_readonly`, would double the cost of reading a 4×4 matrix.)
+    let (out, bad) = match c_order.then(|| unsafe { array.as_slice() }) {
+        Some(Ok(values)) => (copy(values), if finite { first_bad(values) } else { None }),
+        _ => {
+            let view = array.try_readonly().map_err(|e| error(Kind::Input, format!("{name}: cannot be read ({e})")))?;
+            let values: Vec<f64> = view.as_array().iter().copied().collect();
+            (copy(&values), if finite { first_bad(&values) } else { None })
         }
+    };
+    match bad {
+        None => Ok(out),
+        Some((i, v)) => Err(error(Kind::Input, format!("{name}: entry {i} is {v} (all entries must be finite)"))),
     }
-    take(array.shape(), values)
 }
 
-fn wrong_shape(name: &str, expected: &str, got: &[usize]) -> PyErr {
+pub fn wrong_shape(name: &str, expected: &str, got: &[usize]) -> PyErr {
     error(Kind::Input, format!("{name}: expected shape {expected}, got {got:?}"))
 }
 
@@ -88,13 +97,12 @@ fn read_fixed<const R: usize, const C: usize>(
     name: &str,
     finite: bool,
 ) -> PyResult<SMatrix<f64, R, C>> {
-    read(obj, name, finite, |shape, values| {
-        let expected: &[usize] = if C == 1 { &[R] } else { &[R, C] };
-        if shape != expected {
-            return Err(wrong_shape(name, &format!("{expected:?}"), shape));
-        }
-        Ok(SMatrix::from_row_slice(&values))
-    })
+    let array = as_float_array(obj, name)?;
+    let expected: &[usize] = if C == 1 { &[R] } else { &[R, C] };
+    if array.shape() != expected {
+        return Err(wrong_shape(name, &format!("{expected:?}"), array.shape()));
+    }
+    with_row_major(&array, name, finite, SMatrix::from_row_slice)
 }
 
 /// An R×C matrix (C = 1 for a vector of shape (R,)).
@@ -110,10 +118,14 @@ pub fn fixed_any<const R: usize, const C: usize>(obj: &Bound<'_, PyAny>, name: &
 
 /// A per-joint pair from a number (both joints) or shape (2,), ±∞ allowed, NaN refused.
 pub fn pair_allow_inf(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<SMatrix<f64, 2, 1>> {
-    let v = read(obj, name, false, |shape, values| match (shape, values.as_slice()) {
-        ([], [v]) => Ok(SMatrix::<f64, 2, 1>::new(*v, *v)),
-        ([2], [a, b]) => Ok(SMatrix::<f64, 2, 1>::new(*a, *b)),
-        _ => Err(wrong_shape(name, "() or (2,)", shape)),
+    let array = as_float_array(obj, name)?;
+    if !matches!(array.shape(), [] | [2]) {
+        return Err(wrong_shape(name, "() or (2,)", array.shape()));
+    }
+    let v = with_row_major(&array, name, false, |values| match *values {
+        [v] => SMatrix::<f64, 2, 1>::new(v, v),
+        [a, b] => SMatrix::<f64, 2, 1>::new(a, b),
+        _ => SMatrix::<f64, 2, 1>::from_element(f64::NAN),
     })?;
     if v.iter().any(|x| x.is_nan()) {
         return Err(error(Kind::Input, format!("{name}: NaN is not allowed (±inf is)")));
@@ -123,42 +135,111 @@ pub fn pair_allow_inf(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<SMatrix<f6
 
 /// A 1-D array of any length.
 pub fn vector(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vec<f64>> {
-    read(obj, name, true, |shape, values| match shape {
-        [_] => Ok(values),
-        _ => Err(wrong_shape(name, "(n,)", shape)),
-    })
-}
-
-/// Hands (rows, cols, row-major values) of a 2-D array of any shape to `take`.
-pub fn read_matrix<R>(
-    obj: &Bound<'_, PyAny>,
-    name: &str,
-    take: impl FnOnce(usize, usize, Vec<f64>) -> PyResult<R>,
-) -> PyResult<R> {
-    read(obj, name, true, |shape, values| match *shape {
-        [rows, cols] => take(rows, cols, values),
-        _ => Err(wrong_shape(name, "(rows, cols)", shape)),
-    })
-}
-
-/// Hands (n, row-major values) of a square matrix of any size to `take`.
-pub fn read_square<R>(
-    obj: &Bound<'_, PyAny>,
-    name: &str,
-    take: impl FnOnce(usize, Vec<f64>) -> PyResult<R>,
-) -> PyResult<R> {
-    read_matrix(obj, name, |rows, cols, values| {
-        if rows == cols {
-            take(rows, values)
-        } else {
-            Err(wrong_shape(name, "(n, n)", &[rows, cols]))
-        }
-    })
+    let array = as_float_array(obj, name)?;
+    if array.ndim() != 1 {
+        return Err(wrong_shape(name, "(n,)", array.shape()));
+    }
+    with_row_major(&array, name, true, <[f64]>::to_vec)
 }
 
 /// A 2-D array of any shape, returned as (rows, cols, row-major values).
 pub fn matrix(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<(usize, usize, Vec<f64>)> {
-    read_matrix(obj, name, |rows, cols, values| Ok((rows, cols, values)))
+    let array = as_float_array(obj, name)?;
+    let &[rows, cols] = array.shape() else {
+        return Err(wrong_shape(name, "(rows, cols)", array.shape()));
+    };
+    Ok((rows, cols, with_row_major(&array, name, true, <[f64]>::to_vec)?))
+}
+
+/// A matrix of any shape read from Python, column-major as the core takes it, on the stack up
+/// to an 8×8 (the exoskeleton's 4×4 included); larger ones go to the heap, where the O(n³)
+/// work on them dwarfs an allocation. Filled in place (moving it would cost more than filling
+/// it).
+pub struct ColMajor {
+    rows: usize,
+    cols: usize,
+    inline: [f64; Self::INLINE],
+    heap: Vec<f64>,
+}
+
+impl ColMajor {
+    const INLINE: usize = 64;
+
+    pub const fn new() -> Self {
+        Self { rows: 0, cols: 0, inline: [0.0; Self::INLINE], heap: Vec::new() }
+    }
+
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    pub fn cols(&self) -> usize {
+        self.cols
+    }
+
+    /// Makes `self` rows×cols and returns its entries (not cleared).
+    pub fn reshape(&mut self, rows: usize, cols: usize) -> &mut [f64] {
+        let len = rows * cols;
+        (self.rows, self.cols) = (rows, cols);
+        if len > Self::INLINE {
+            self.heap.resize(len, 0.0);
+            &mut self.heap
+        } else {
+            &mut self.inline[..len]
+        }
+    }
+
+    pub fn values(&self) -> &[f64] {
+        let len = self.rows * self.cols;
+        if len > Self::INLINE {
+            &self.heap
+        } else {
+            &self.inline[..len]
+        }
+    }
+
+    /// `self` = the 2-D array `obj`, every entry finite, after `check(rows, cols)` accepted
+    /// its shape.
+    pub fn read(
+        &mut self,
+        obj: &Bound<'_, PyAny>,
+        name: &str,
+        check: impl FnOnce(usize, usize) -> PyResult<()>,
+    ) -> PyResult<()> {
+        let array = as_float_array(obj, name)?;
+        let &[rows, cols] = array.shape() else {
+            return Err(wrong_shape(name, "(rows, cols)", array.shape()));
+        };
+        check(rows, cols)?;
+        let out = self.reshape(rows, cols);
+        with_row_major(&array, name, true, |values| transpose_into(rows, cols, values, out))
+    }
+
+    /// The NumPy (rows, cols) matrix, C order.
+    pub fn to_py<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        // The transpose's column-major entries are `self`'s row-major ones.
+        let mut transpose = Self::new();
+        let (rows, cols) = (self.rows, self.cols);
+        transpose_into(cols, rows, self.values(), transpose.reshape(cols, rows));
+        rows_copy_out(py, rows, cols, transpose.values())
+    }
+}
+
+/// `out` (column-major rows×cols) = the row-major rows×cols `values`.
+fn transpose_into(rows: usize, cols: usize, values: &[f64], out: &mut [f64]) {
+    if cols == 0 {
+        return;
+    }
+    for (i, row) in values.chunks_exact(cols).take(rows).enumerate() {
+        // Row i goes to entries i, i + rows, i + 2 rows, … of `out`.
+        let mut k = i;
+        for v in row {
+            if let Some(o) = out.get_mut(k) {
+                *o = *v;
+            }
+            k += rows;
+        }
+    }
 }
 
 /// A NumPy vector of shape (R,) from an R×1 matrix.

@@ -15,7 +15,7 @@ use numpy::PyArray2;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::convert::{read_matrix, read_square, rows_copy_out};
+use crate::convert::{wrong_shape, ColMajor};
 use crate::errors::{error, riccati_error, Kind};
 
 /// What one Riccati solve found (read-only).
@@ -108,112 +108,70 @@ impl PyRiccatiReport {
     }
 }
 
-/// Entries of a [`ColMajor`] held on the stack: an n×n matrix up to n = 8 (the exoskeleton's
-/// n = 4 included), B or L up to 64 entries. Larger ones go to the heap, where the O(n³) solve
-/// dwarfs an allocation.
-const INLINE: usize = 64;
-
-/// A matrix read from Python, column-major as the core takes it. Filled in place (it is large
-/// enough that moving it would cost more than filling it).
-struct ColMajor {
-    rows: usize,
-    cols: usize,
-    inline: [f64; INLINE],
-    heap: Vec<f64>,
-}
-
-impl ColMajor {
-    const fn new() -> Self {
-        Self { rows: 0, cols: 0, inline: [0.0; INLINE], heap: Vec::new() }
-    }
-
-    /// Makes `self` rows×cols and returns its entries (not cleared).
-    fn reshape(&mut self, rows: usize, cols: usize) -> &mut [f64] {
-        let len = rows * cols;
-        (self.rows, self.cols) = (rows, cols);
-        if len > INLINE {
-            self.heap.resize(len, 0.0);
-            &mut self.heap
-        } else {
-            &mut self.inline[..len]
-        }
-    }
-
-    fn values(&self) -> &[f64] {
-        let len = self.rows * self.cols;
-        if len > INLINE {
-            &self.heap
-        } else {
-            &self.inline[..len]
-        }
-    }
-
-    /// `self` = the rows×cols matrix of row-major `values`.
-    fn set_rows(&mut self, rows: usize, cols: usize, values: &[f64]) {
-        let out = self.reshape(rows, cols);
-        for i in 0..rows {
-            for j in 0..cols {
-                out[i + j * rows] = values[i * cols + j];
-            }
-        }
-    }
-
-    fn set_identity(&mut self, n: usize) {
-        let out = self.reshape(n, n);
-        out.fill(0.0);
-        for i in 0..n {
-            out[i * (n + 1)] = 1.0;
-        }
-    }
-
-    /// The NumPy (rows, cols) matrix, C order.
-    fn to_py<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        // The transpose's column-major entries are `self`'s row-major ones.
-        let mut transpose = Self::new();
-        transpose.set_rows(self.cols, self.rows, self.values());
-        rows_copy_out(py, self.rows, self.cols, transpose.values())
-    }
-}
-
-/// `name` must be symmetric: |m_ij − m_ji| ≤ 1e-12·max|m| (then it is symmetrized).
-fn check_symmetric(n: usize, v: &mut [f64], name: &str) -> PyResult<()> {
+/// The column-major n×n `m` (named `name`) must be symmetric: |m_ij − m_ji| ≤ 1e-12·max|m|
+/// (then it is symmetrized).
+fn check_symmetric(m: &mut ColMajor, name: &str) -> PyResult<()> {
+    let n = m.rows();
+    let v = m.reshape(n, n);
     let big = v.iter().fold(0.0f64, |m, x| running_max(m, x.abs()));
     for i in 0..n {
         for j in i + 1..n {
-            let (a, b) = (v[i * n + j], v[j * n + i]);
+            let (a, b) = (v[i + j * n], v[j + i * n]);
             if (a - b).abs() > 1e-12 * big {
                 return Err(error(
                     Kind::Input,
                     format!("{name} must be symmetric: {name}[{i},{j}] = {a} but {name}[{j},{i}] = {b}"),
                 ));
             }
-            let m = 0.5 * (a + b);
-            v[i * n + j] = m;
-            v[j * n + i] = m;
+            let mean = 0.5 * (a + b);
+            v[i + j * n] = mean;
+            v[j + i * n] = mean;
         }
     }
     Ok(())
 }
 
-/// A, B, Q (symmetric) and L (the identity when not given), with the shape checks.
+/// A shape check for [`ColMajor::read`]: `name` must be n×n.
+fn square(name: &str, n: usize) -> impl FnOnce(usize, usize) -> PyResult<()> + '_ {
+    move |rows, cols| {
+        if (rows, cols) == (n, n) {
+            Ok(())
+        } else {
+            Err(error(Kind::Input, format!("{name}: expected shape ({n}, {n}), got ({rows}, {cols})")))
+        }
+    }
+}
+
+/// A shape check for [`ColMajor::read`]: `name` must be n×k with k ≥ 1 (`k` names the columns).
+fn columns<'a>(name: &'a str, n: usize, k: &'a str) -> impl FnOnce(usize, usize) -> PyResult<()> + 'a {
+    move |rows, cols| {
+        if rows == n && cols > 0 {
+            Ok(())
+        } else {
+            Err(error(Kind::Input, format!("{name}: expected shape ({n}, {k}) with {k} >= 1, got ({rows}, {cols})")))
+        }
+    }
+}
+
+/// A, B, Q (symmetric) and L (None: the identity), with the shape checks.
 struct Data {
     a: ColMajor,
     b: ColMajor,
     q: ColMajor,
-    l: ColMajor,
+    l: Option<ColMajor>,
 }
 
 impl Data {
     const fn new() -> Self {
-        Self { a: ColMajor::new(), b: ColMajor::new(), q: ColMajor::new(), l: ColMajor::new() }
+        Self { a: ColMajor::new(), b: ColMajor::new(), q: ColMajor::new(), l: None }
     }
 
     fn n(&self) -> usize {
-        self.a.rows
+        self.a.rows()
     }
 
     fn m(&self) -> usize {
-        self.b.cols
+        self.b.cols()
     }
 
     fn read(
@@ -223,45 +181,33 @@ impl Data {
         q: &Bound<'_, PyAny>,
         l: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<()> {
-        read_square(a, "A", |n, values| {
-            if n == 0 || n > MAX_DYN_ORDER {
-                return Err(error(Kind::Input, format!("A: order {n} is outside 1..={MAX_DYN_ORDER}")));
+        self.a.read(a, "A", |rows, cols| {
+            if rows != cols {
+                Err(wrong_shape("A", "(n, n)", &[rows, cols]))
+            } else if rows == 0 || rows > MAX_DYN_ORDER {
+                Err(error(Kind::Input, format!("A: order {rows} is outside 1..={MAX_DYN_ORDER}")))
+            } else {
+                Ok(())
             }
-            self.a.set_rows(n, n, &values);
-            Ok(())
         })?;
         let n = self.n();
-        read_matrix(b, "B", |bn, m, values| {
-            if bn != n || m == 0 {
-                return Err(error(Kind::Input, format!("B: expected shape ({n}, m) with m >= 1, got ({bn}, {m})")));
-            }
-            self.b.set_rows(n, m, &values);
-            Ok(())
-        })?;
-        read_square(q, "Q", |qn, mut values| {
-            if qn != n {
-                return Err(error(Kind::Input, format!("Q: expected shape ({n}, {n}), got ({qn}, {qn})")));
-            }
-            check_symmetric(n, &mut values, "Q")?;
-            self.q.set_rows(n, n, &values);
-            Ok(())
-        })?;
-        match l {
-            None => self.l.set_identity(n),
-            Some(obj) => read_matrix(obj, "L", |ln, k, values| {
-                if ln != n || k == 0 {
-                    return Err(error(Kind::Input, format!("L: expected shape ({n}, k) with k >= 1, got ({ln}, {k})")));
-                }
-                self.l.set_rows(n, k, &values);
-                Ok(())
-            })?,
+        self.b.read(b, "B", columns("B", n, "m"))?;
+        self.q.read(q, "Q", square("Q", n))?;
+        check_symmetric(&mut self.q, "Q")?;
+        if let Some(obj) = l {
+            self.l.insert(ColMajor::new()).read(obj, "L", columns("L", n, "k"))?;
         }
         Ok(())
     }
 
+    /// L as the core takes it: (k, column-major entries), None for the identity.
+    fn l(&self) -> Option<(usize, &[f64])> {
+        self.l.as_ref().map(|l| (l.cols(), l.values()))
+    }
+
     fn rho_min(&self, r: f64, search: &RhoSearch) -> Result<riccati::RhoMin, RiccatiError> {
-        let (a, b, q, l) = (self.a.values(), self.b.values(), self.q.values(), self.l.values());
-        riccati::rho_min_dyn(self.n(), self.m(), self.l.cols, a, b, q, r, l, &RiccatiSettings::default(), search)
+        let (a, b, q) = (self.a.values(), self.b.values(), self.q.values());
+        riccati::rho_min_dyn(self.n(), self.m(), a, b, q, r, self.l(), &RiccatiSettings::default(), search)
     }
 }
 
@@ -309,18 +255,11 @@ fn hinf_solve<'py>(
     let (n, m) = (d.n(), d.m());
     let mut warm = ColMajor::new();
     if let Some(obj) = warm_start {
-        read_square(obj, "warm_start", |wn, values| {
-            if wn != n {
-                return Err(error(Kind::Input, format!("warm_start: expected shape ({n}, {n}), got ({wn}, {wn})")));
-            }
-            warm.set_rows(n, n, &values);
-            Ok(())
-        })?;
+        warm.read(obj, "warm_start", square("warm_start", n))?;
     }
     let warm = warm_start.is_some().then(|| warm.values());
     let mut s = ColMajor::new();
-    riccati::hinf_weight_dyn(n, m, d.b.values(), r, rho, d.l.cols, d.l.values(), s.reshape(n, n))
-        .map_err(|e| to_py(e, ""))?;
+    riccati::hinf_weight_dyn(n, m, d.b.values(), r, rho, d.l(), s.reshape(n, n)).map_err(|e| to_py(e, ""))?;
     let mut p = ColMajor::new();
     let result =
         py.detach(|| riccati::solve_dyn(n, d.a.values(), s.values(), d.q.values(), warm, p.reshape(n, n), &settings));
@@ -462,20 +401,19 @@ fn care<'py>(
     d.read(A, B, Q, None)?;
     let (n, m) = (d.n(), d.m());
     let mut rw = ColMajor::new();
-    read_square(R, "R", |rm, mut values| {
-        if rm != m {
-            return Err(error(
+    rw.read(R, "R", |rows, cols| {
+        if (rows, cols) != (m, m) {
+            Err(error(
                 Kind::Input,
-                format!("R: expected shape ({m}, {m}) to match B's {m} columns, got ({rm}, {rm})"),
-            ));
+                format!("R: expected shape ({m}, {m}) to match B's {m} columns, got ({rows}, {cols})"),
+            ))
+        } else if m > MAX_DYN_INPUTS {
+            Err(error(Kind::Input, format!("B: at most {MAX_DYN_INPUTS} columns, got {m}")))
+        } else {
+            Ok(())
         }
-        if rm > MAX_DYN_INPUTS {
-            return Err(error(Kind::Input, format!("B: at most {MAX_DYN_INPUTS} columns, got {rm}")));
-        }
-        check_symmetric(rm, &mut values, "R")?;
-        rw.set_rows(rm, rm, &values);
-        Ok(())
     })?;
+    check_symmetric(&mut rw, "R")?;
     let mut s = ColMajor::new();
     riccati::care_weight_dyn(n, m, d.b.values(), rw.values(), s.reshape(n, n)).map_err(|e| to_py(e, ""))?;
     let mut p = ColMajor::new();

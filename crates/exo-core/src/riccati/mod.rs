@@ -665,34 +665,50 @@ pub fn solve_dyn(
     }
 }
 
-/// S = (2/r) B Bᵀ − (1/ρ²) L Lᵀ for column-major B (n×m) and L (n×k), into `s` (n×n).
-#[allow(clippy::too_many_arguments)]
+/// S = (2/r) B Bᵀ − (1/ρ²) L Lᵀ for column-major B (n×m) and L, into `s` (n×n). L is n×k
+/// column-major (`Some((k, l))`) or the identity (`None`, the paper's choice: then ρ⁻² is
+/// subtracted from the diagonal alone, the same values the identity's zero products give).
 pub fn hinf_weight_dyn(
     n: usize,
     m: usize,
     b: &[f64],
     r: f64,
     rho: f64,
-    k: usize,
-    l: &[f64],
+    l: Option<(usize, &[f64])>,
     s: &mut [f64],
 ) -> Result<(), RiccatiError> {
     check_weight_scalars(r, rho)?;
+    if n == 0 || n > MAX_DYN_ORDER {
+        return Err(RiccatiError::InvalidArgument { what: "order must be in 1..=16" });
+    }
     check_len(b.len(), n * m, "B has fewer than n*m entries")?;
-    check_len(l.len(), n * k, "L has fewer than n*k entries")?;
     check_len(s.len(), n * n, "S has fewer than n*n entries")?;
-    if !(b[..n * m].iter().all(|v| v.is_finite()) && l[..n * k].iter().all(|v| v.is_finite())) {
+    let l = match l {
+        Some((k, l)) => {
+            check_len(l.len(), n * k, "L has fewer than n*k entries")?;
+            Some(&l[..n * k])
+        }
+        None => None,
+    };
+    let b = &b[..n * m];
+    if !(b.iter().all(|v| v.is_finite()) && l.is_none_or(|l| l.iter().all(|v| v.is_finite()))) {
         return Err(RiccatiError::NonFiniteInput);
     }
     let (wb, wl) = (2.0 / r, 1.0 / (rho * rho));
     for j in 0..n {
         for i in j..n {
             let mut v = 0.0;
-            for c in 0..m {
-                v += wb * b[i + c * n] * b[j + c * n];
+            for col in b.chunks_exact(n) {
+                v += wb * col[i] * col[j];
             }
-            for c in 0..k {
-                v -= wl * l[i + c * n] * l[j + c * n];
+            match l {
+                Some(l) => {
+                    for col in l.chunks_exact(n) {
+                        v -= wl * col[i] * col[j];
+                    }
+                }
+                None if i == j => v -= wl,
+                None => {}
             }
             s[i + j * n] = v;
             s[j + i * n] = v;
@@ -766,17 +782,17 @@ pub fn care_weight_dyn(n: usize, m: usize, b: &[f64], r: &[f64], s: &mut [f64]) 
     Ok(())
 }
 
-/// ρ_min for column-major data of dynamic order (n ≤ [`MAX_DYN_ORDER`], B n×m, L n×k).
+/// ρ_min for column-major data of dynamic order (n ≤ [`MAX_DYN_ORDER`], B n×m, L as in
+/// [`hinf_weight_dyn`]).
 #[allow(clippy::too_many_arguments)]
 pub fn rho_min_dyn(
     n: usize,
     m: usize,
-    k: usize,
     a: &[f64],
     b: &[f64],
     q: &[f64],
     r: f64,
-    l: &[f64],
+    l: Option<(usize, &[f64])>,
     settings: &RiccatiSettings,
     search: &RhoSearch,
 ) -> Result<RhoMin, RiccatiError> {
@@ -786,7 +802,7 @@ pub fn rho_min_dyn(
     let mut p = [0.0f64; MAX_DYN_ORDER * MAX_DYN_ORDER];
     rho_min_by(
         |rho| {
-            hinf_weight_dyn(n, m, b, r, rho, k, l, &mut s)?;
+            hinf_weight_dyn(n, m, b, r, rho, l, &mut s)?;
             solve_dyn(n, a, &s, q, None, &mut p, &settings).map(|_| ())
         },
         search,

@@ -556,6 +556,37 @@ fn rho_min_of_the_exoskeleton_and_the_typed_failures_around_it() {
 }
 
 #[test]
+fn dynamic_hinf_weight_with_and_without_an_explicit_identity() {
+    let mut rng = Lcg(31);
+    let b: SMatrix<f64, 4, 2> = rng.matrix(3.0);
+    let l: SMatrix<f64, 4, 3> = rng.matrix(1.0);
+    let (r, rho) = (0.01, 2.5);
+    let mut s = [0.0; 16];
+    let mut with_eye = [0.0; 16];
+    ok(hinf_weight_dyn(4, 2, b.as_slice(), r, rho, None, &mut s));
+    ok(hinf_weight_dyn(4, 2, b.as_slice(), r, rho, Some((4, Mat4::identity().as_slice())), &mut with_eye));
+    // L = None subtracts ρ⁻² from the diagonal: the same bits as the identity's products.
+    assert_eq!(s.map(f64::to_bits), with_eye.map(f64::to_bits));
+    let fixed = ok(hinf_weight(&b, r, rho, &Mat4::identity()));
+    let general = ok(hinf_weight(&b, r, rho, &l));
+    let mut dyn_general = [0.0; 16];
+    ok(hinf_weight_dyn(4, 2, b.as_slice(), r, rho, Some((3, l.as_slice())), &mut dyn_general));
+    for (ours, reference) in [(&s, &fixed), (&dyn_general, &general)] {
+        let diff = (SMatrix::<f64, 4, 4>::from_column_slice(ours) - reference).norm();
+        assert!(diff <= 1e-15 * reference.norm(), "{diff:e}");
+    }
+    let invalid = |what| Err(RiccatiError::InvalidArgument { what });
+    assert_eq!(hinf_weight_dyn(0, 2, b.as_slice(), r, rho, None, &mut s), invalid("order must be in 1..=16"));
+    assert_eq!(
+        hinf_weight_dyn(4, 2, b.as_slice(), r, rho, Some((3, &l.as_slice()[..11])), &mut s),
+        invalid("L has fewer than n*k entries")
+    );
+    let mut bn = b;
+    bn[(3, 1)] = f64::NAN;
+    assert_eq!(hinf_weight_dyn(4, 2, bn.as_slice(), r, rho, None, &mut s), Err(RiccatiError::NonFiniteInput));
+}
+
+#[test]
 fn argument_and_data_errors_are_typed() {
     let (a, b) = exo_linearization(&Vec4::zeros());
     let l = Mat4::identity();
