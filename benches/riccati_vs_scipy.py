@@ -7,10 +7,13 @@ B̃ = [B, L] and R̃ = block_diag((r/2) I, −ρ² I) (B̃R̃⁻¹B̃ᵀ = S), a
 BLAS is pinned to one thread, as exohinf is single-threaded (a multi-threaded OpenBLAS on a
 small shared box spends most of a 4×4 solve spinning).
 
-    python benches/riccati_vs_scipy.py [--out benches/results/riccati_vs_scipy.json] [--repeat 7]
+    python benches/riccati_vs_scipy.py [--out benches/results/riccati_vs_scipy.json] [--repeat 21]
 
-prints the median time per solve of each solver, the ratios, and the largest relative difference
-of each reference from exohinf's solution, and writes them as JSON.
+Each round times every solver back to back on all problems; a ratio is the median over rounds of
+that round's ratio, so a change of the shared box's load between solvers moves one round, not
+the result. Prints the median time per solve of each solver, the ratios with their range over
+the rounds, and the largest relative difference of each reference from exohinf's solution, and
+writes them as JSON.
 """
 
 from __future__ import annotations
@@ -61,24 +64,27 @@ def problems(count: int):
     return out
 
 
-def median_time(fn, args_list, repeat: int) -> float:
-    """Median over `repeat` rounds of the mean time per call over all problems [s]."""
-    for args in args_list[:3]:
-        fn(*args)
-    rounds = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for args in args_list:
+def round_times(solvers, repeat: int) -> dict[str, list[float]]:
+    """Per solver, the mean time per call over all its problems [s] in each of `repeat` rounds;
+    every round runs every solver once, back to back."""
+    for fn, args_list in solvers.values():
+        for args in args_list[:3]:
             fn(*args)
-        rounds.append((time.perf_counter() - t0) / len(args_list))
-    return statistics.median(rounds)
+    rounds: dict[str, list[float]] = {name: [] for name in solvers}
+    for _ in range(repeat):
+        for name, (fn, args_list) in solvers.items():
+            t0 = time.perf_counter()
+            for args in args_list:
+                fn(*args)
+            rounds[name].append((time.perf_counter() - t0) / len(args_list))
+    return rounds
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="benches/results/riccati_vs_scipy.json")
     parser.add_argument("--problems", type=int, default=50)
-    parser.add_argument("--repeat", type=int, default=7)
+    parser.add_argument("--repeat", type=int, default=21)
     args = parser.parse_args(argv)
     import control
     import slycot
@@ -121,17 +127,21 @@ def main(argv=None) -> int:
                 P = fn(*a)
                 worst = max(worst, float(np.linalg.norm(P - P_ref) / np.linalg.norm(P_ref)))
             agreement[name] = worst
-        times = {name: median_time(fn, arglist, args.repeat) for name, (fn, arglist) in solvers.items()}
+        rounds = round_times(solvers, args.repeat)
+    times = {name: statistics.median(r) for name, r in rounds.items()}
+    ours = rounds["exohinf.hinf_care"]
+    paired = {name: [t / o for t, o in zip(r, ours)] for name, r in rounds.items()}
 
-    ours = times["exohinf.hinf_care"]
-    print(f"{len(cases)} exoskeleton H∞ problems (n = 4, rho = {rho}), median of {args.repeat} rounds, BLAS pinned: {pinned}")
-    print(f"{'solver':40s} {'median/solve':>14s} {'vs exohinf':>11s} {'max rel diff':>13s}")
+    print(f"{len(cases)} exoskeleton H∞ problems (n = 4, rho = {rho}), {args.repeat} rounds, BLAS pinned: {pinned}")
+    print(f"{'solver':40s} {'median/solve':>14s} {'vs exohinf (range)':>24s} {'max rel diff':>13s}")
     for name, t in times.items():
-        print(f"{name:40s} {t * 1e6:11.2f} µs {t / ours:10.1f}x {agreement[name]:13.1e}")
+        p = paired[name]
+        spread = f"{statistics.median(p):8.1f}x ({min(p):.1f}–{max(p):.1f})"
+        print(f"{name:40s} {t * 1e6:11.2f} µs {spread:>24s} {agreement[name]:13.1e}")
     ratios = {
-        "scipy_over_exohinf": times["scipy.linalg.solve_continuous_are"] / ours,
-        "slycot_over_exohinf": times["slycot.sb02md"] / ours,
-        "control_over_exohinf": times["control.care"] / ours,
+        "scipy_over_exohinf": statistics.median(paired["scipy.linalg.solve_continuous_are"]),
+        "slycot_over_exohinf": statistics.median(paired["slycot.sb02md"]),
+        "control_over_exohinf": statistics.median(paired["control.care"]),
     }
     print(
         f"exohinf is {ratios['scipy_over_exohinf']:.0f}x faster than SciPy (target >= 200x), "
@@ -147,6 +157,8 @@ def main(argv=None) -> int:
                 "repeat": args.repeat,
                 "median_seconds_per_solve": times,
                 "ratios": ratios,
+                "ratios_per_round": paired,
+                "seconds_per_solve_per_round": rounds,
                 "max_relative_difference_from_exohinf": agreement,
                 "blas_pinned_to_one_thread": pinned,
                 "versions": {
