@@ -9,8 +9,8 @@ small shared box spends most of a 4×4 solve spinning).
 
     python benches/riccati_vs_scipy.py [--out benches/results/riccati_vs_scipy.json] [--repeat 21]
 
-Each round times every solver back to back on all problems; a ratio is the median over rounds of
-that round's ratio, so a change of the shared box's load between solvers moves one round, not
+Each round times every solver back to back on all problems (repeated to fill ≈ 20 ms); a ratio
+is the median over rounds of that round's ratio, so a change of the shared box's load between solvers moves one round, not
 the result. Prints the median time per solve of each solver, the ratios with their range over
 the rounds, and the largest relative difference of each reference from exohinf's solution, and
 writes them as JSON.
@@ -64,19 +64,25 @@ def problems(count: int):
     return out
 
 
-def round_times(solvers, repeat: int) -> dict[str, list[float]]:
+def round_times(solvers, repeat: int, span: float = 0.02) -> dict[str, list[float]]:
     """Per solver, the mean time per call over all its problems [s] in each of `repeat` rounds;
-    every round runs every solver once, back to back."""
-    for fn, args_list in solvers.values():
-        for args in args_list[:3]:
+    every round runs every solver back to back, each over its problems as many times as fill
+    about `span` seconds (a pass of 50 fast solves alone, well under a millisecond, would be at
+    the mercy of one interruption)."""
+    passes = {}
+    for name, (fn, args_list) in solvers.items():
+        t0 = time.perf_counter()
+        for args in args_list:
             fn(*args)
+        passes[name] = max(1, math.ceil(span / (time.perf_counter() - t0)))
     rounds: dict[str, list[float]] = {name: [] for name in solvers}
     for _ in range(repeat):
         for name, (fn, args_list) in solvers.items():
             t0 = time.perf_counter()
-            for args in args_list:
-                fn(*args)
-            rounds[name].append((time.perf_counter() - t0) / len(args_list))
+            for _ in range(passes[name]):
+                for args in args_list:
+                    fn(*args)
+            rounds[name].append((time.perf_counter() - t0) / (passes[name] * len(args_list)))
     return rounds
 
 
