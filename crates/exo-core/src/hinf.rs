@@ -167,6 +167,8 @@ pub struct HinfController {
     before: Mat4,
     /// The torque applied over the last sample: u* of the next linearization.
     u_prev: Vec2,
+    /// ρ⁻² L Lᵀ, the constant part of the H∞ weight ([`riccati::disturbance_weight`]).
+    disturbance: Mat4,
 }
 
 impl HinfController {
@@ -175,10 +177,11 @@ impl HinfController {
     /// unstable there unless `sampled_check` is `Allow`.
     pub fn new(model: Exoskeleton, settings: HinfSettings) -> Result<Self, ConfigError> {
         settings.validate()?;
+        let disturbance = riccati::disturbance_weight(settings.rho, &settings.l).map_err(ConfigError::Riccati)?;
         let x0 = Vec4::zeros();
         let u0 = Vec2::zeros();
-        let last = Self::solve_at(&model, &settings, &x0, &u0, None)?;
-        let controller = Self { model, settings, last, before: last.p, u_prev: u0 };
+        let last = Self::solve_at(&model, &settings, &disturbance, &x0, &u0, None)?;
+        let controller = Self { model, settings, last, before: last.p, u_prev: u0, disturbance };
         if settings.sampled_check == SampledCheck::Refuse {
             let spectral_radius = controller.sampled_spectral_radius(&x0, &u0)?;
             if spectral_radius.is_nan() || spectral_radius >= 1.0 {
@@ -188,25 +191,19 @@ impl HinfController {
         Ok(controller)
     }
 
+    /// Linearizes at (x, u) and solves the H∞ equation there (from `warm` when given).
     fn solve_at(
         model: &Exoskeleton,
         settings: &HinfSettings,
+        disturbance: &Mat4,
         x: &Vec4,
         u: &Vec2,
         warm: Option<&Mat4>,
     ) -> Result<GainPoint, ConfigError> {
         let lin = model.jacobians(x, u).map_err(ConfigError::Model)?;
-        let sol = riccati::solve_hinf(
-            &lin.a,
-            &lin.b,
-            &settings.q,
-            settings.r,
-            settings.rho,
-            &settings.l,
-            warm,
-            &settings.riccati,
-        )
-        .map_err(ConfigError::Riccati)?;
+        let s = riccati::hinf_weight_with(&lin.b, settings.r, disturbance).map_err(ConfigError::Riccati)?;
+        let sol =
+            riccati::solve_fixed(&lin.a, &s, &settings.q, warm, &settings.riccati).map_err(ConfigError::Riccati)?;
         Ok(GainPoint { p: sol.p, k: lin.b.transpose() * sol.p / settings.r, report: sol.report })
     }
 
@@ -225,7 +222,7 @@ impl HinfController {
 
     /// The Riccati solution and gain at an arbitrary operating point (x, u), cold.
     pub fn gain_at(&self, x: &Vec4, u: &Vec2) -> Result<GainPoint, ConfigError> {
-        Self::solve_at(&self.model, &self.settings, x, u, None)
+        Self::solve_at(&self.model, &self.settings, &self.disturbance, x, u, None)
     }
 
     /// Spectral radius of the zero-order-hold closed loop x(k+1) = (Φ − ΓK)x(k) of the
@@ -276,7 +273,7 @@ pub fn path_code(path: Option<SolvePath>) -> u8 {
 impl JointController for HinfController {
     fn reset(&mut self, x0: &Vec4) {
         self.u_prev = Vec2::zeros();
-        if let Ok(point) = Self::solve_at(&self.model, &self.settings, x0, &self.u_prev, None) {
+        if let Ok(point) = Self::solve_at(&self.model, &self.settings, &self.disturbance, x0, &self.u_prev, None) {
             self.last = point;
         }
         self.before = self.last.p;
@@ -290,13 +287,14 @@ impl JointController for HinfController {
         }
         let guess = self.last.p * 2.0 - self.before;
         self.before = self.last.p;
-        let (status, path) = match Self::solve_at(&self.model, &self.settings, x_hat, &self.u_prev, Some(&guess)) {
-            Ok(point) => {
-                self.last = point;
-                (ControlStatus::Ok, path_code(Some(point.report.path)))
-            }
-            Err(_) => (ControlStatus::HeldLastGain, path_code(None)),
-        };
+        let (status, path) =
+            match Self::solve_at(&self.model, &self.settings, &self.disturbance, x_hat, &self.u_prev, Some(&guess)) {
+                Ok(point) => {
+                    self.last = point;
+                    (ControlStatus::Ok, path_code(Some(point.report.path)))
+                }
+                Err(_) => (ControlStatus::HeldLastGain, path_code(None)),
+            };
         let e = x_hat - x_d;
         let torque = self.saturate(self.feedforward(reference) - self.last.k * e);
         // Finite by construction (finite inputs, finite gain); guarded all the same.

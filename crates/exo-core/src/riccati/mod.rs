@@ -455,10 +455,34 @@ pub fn hinf_weight<const N: usize, const M: usize, const K: usize>(
     l: &SMatrix<f64, N, K>,
 ) -> Result<SMatrix<f64, N, N>, RiccatiError> {
     check_weight_scalars(r, rho)?;
-    if !(b.iter().all(|v| v.is_finite()) && l.iter().all(|v| v.is_finite())) {
+    hinf_weight_with(b, r, &disturbance_weight(rho, l)?)
+}
+
+/// ρ⁻² L Lᵀ, the disturbance part of [`hinf_weight`]: it changes only with ρ and L, so the
+/// controller forms it once. `rho` must be finite and > 0, L finite.
+pub fn disturbance_weight<const N: usize, const K: usize>(
+    rho: f64,
+    l: &SMatrix<f64, N, K>,
+) -> Result<SMatrix<f64, N, N>, RiccatiError> {
+    check_weight_scalars(1.0, rho)?;
+    if !l.iter().all(|v| v.is_finite()) {
         return Err(RiccatiError::NonFiniteInput);
     }
-    let s = b * b.transpose() * (2.0 / r) - l * l.transpose() * (1.0 / (rho * rho));
+    Ok(l * l.transpose() * (1.0 / (rho * rho)))
+}
+
+/// S = (2/r) B Bᵀ − D, symmetrized, for D = [`disturbance_weight`]`(ρ, L)`: the same bits as
+/// [`hinf_weight`]. `r` must be finite and > 0, B finite.
+pub fn hinf_weight_with<const N: usize, const M: usize>(
+    b: &SMatrix<f64, N, M>,
+    r: f64,
+    disturbance: &SMatrix<f64, N, N>,
+) -> Result<SMatrix<f64, N, N>, RiccatiError> {
+    check_weight_scalars(r, 1.0)?;
+    if !b.iter().all(|v| v.is_finite()) {
+        return Err(RiccatiError::NonFiniteInput);
+    }
+    let s = b * b.transpose() * (2.0 / r) - disturbance;
     Ok((s + s.transpose()) * 0.5)
 }
 
@@ -485,7 +509,7 @@ fn solve_in<const N: usize, const MS: usize>(
 /// The fixed-size entry: the engine instantiated for exactly N (Hamiltonian 2N), chosen at
 /// compile time (`N` is a constant, so only one arm survives), so every kernel runs with
 /// compile-time sizes.
-fn solve_fixed<const N: usize>(
+pub(crate) fn solve_fixed<const N: usize>(
     a: &SMatrix<f64, N, N>,
     s: &SMatrix<f64, N, N>,
     q: &SMatrix<f64, N, N>,

@@ -575,6 +575,11 @@ fn dynamic_hinf_weight_with_and_without_an_explicit_identity() {
         let diff = (SMatrix::<f64, 4, 4>::from_column_slice(ours) - reference).norm();
         assert!(diff <= 1e-15 * reference.norm(), "{diff:e}");
     }
+    // The controller's split: the disturbance part formed once, the rest per sample.
+    let d = ok(disturbance_weight(rho, &l));
+    assert_eq!(ok(hinf_weight_with(&b, r, &d)), general);
+    assert_eq!(disturbance_weight(0.0, &l), Err(RiccatiError::InvalidArgument { what: "rho must be > 0" }));
+    assert_eq!(hinf_weight_with(&b, -1.0, &d), Err(RiccatiError::InvalidArgument { what: "r must be > 0" }));
     let invalid = |what| Err(RiccatiError::InvalidArgument { what });
     assert_eq!(hinf_weight_dyn(0, 2, b.as_slice(), r, rho, None, &mut s), invalid("order must be in 1..=16"));
     assert_eq!(
