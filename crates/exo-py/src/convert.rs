@@ -64,8 +64,11 @@ fn with_row_major<R>(
 ) -> PyResult<R> {
     let first_bad = |values: &[f64]| {
         // One pass without an early exit (it vectorizes); the search only when it failed.
-        let all_finite = values.iter().fold(true, |ok, v| ok & v.is_finite());
-        (!all_finite).then(|| values.iter().position(|v| !v.is_finite()).map(|i| (i, values[i]))).flatten()
+        if values.iter().fold(true, |ok, v| ok & v.is_finite()) {
+            None
+        } else {
+            values.iter().position(|v| !v.is_finite()).map(|i| (i, values[i]))
+        }
     };
     // `as_slice` also accepts Fortran order, whose memory is not the row-major entries.
     let c_order = array.is_c_contiguous();

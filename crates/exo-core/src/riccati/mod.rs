@@ -605,15 +605,16 @@ fn check_len(len: usize, needed: usize, what: &'static str) -> Result<(), Riccat
     }
 }
 
-/// Copies a column-major NS×NS slice into column storage.
-fn slice_to_storage<const NS: usize>(m: &[f64]) -> [[f64; NS]; NS] {
-    let mut out = [[0.0; NS]; NS];
-    for (j, col) in out.iter_mut().enumerate() {
-        for (i, v) in col.iter_mut().enumerate() {
-            *v = m[i + j * NS];
-        }
-    }
-    out
+/// The first NS² entries of a column-major slice, seen as NS columns (no copy).
+fn columns<const NS: usize>(m: &[f64]) -> Result<&[[f64; NS]; NS], RiccatiError> {
+    let short = RiccatiError::InvalidArgument { what: "a matrix has fewer than n*n entries" };
+    m.as_chunks::<NS>().0.get(..NS).and_then(|c| c.try_into().ok()).ok_or(short)
+}
+
+/// [`columns`], mutable.
+fn columns_mut<const NS: usize>(m: &mut [f64]) -> Result<&mut [[f64; NS]; NS], RiccatiError> {
+    let short = RiccatiError::InvalidArgument { what: "a matrix has fewer than n*n entries" };
+    m.as_chunks_mut::<NS>().0.get_mut(..NS).and_then(|c| c.try_into().ok()).ok_or(short)
 }
 
 fn solve_dyn_in<const NS: usize, const MS: usize>(
@@ -624,28 +625,23 @@ fn solve_dyn_in<const NS: usize, const MS: usize>(
     p: &mut [f64],
     settings: &RiccatiSettings,
 ) -> Result<RiccatiReport, RiccatiError> {
-    let (ab, sb, qb) = (slice_to_storage::<NS>(a), slice_to_storage::<NS>(s), slice_to_storage::<NS>(q));
-    let wb = p_prev.map(slice_to_storage::<NS>);
-    let mut pb = [[0.0; NS]; NS];
     let mut work = solver::Workspace::<NS, MS>::new();
     let inputs = solver::Inputs {
         n: NS,
-        a: MatRef::new(&ab),
-        s: MatRef::new(&sb),
-        q: MatRef::new(&qb),
-        warm: wb.as_ref().map(MatRef::new),
+        a: MatRef::new(columns::<NS>(a)?),
+        s: MatRef::new(columns::<NS>(s)?),
+        q: MatRef::new(columns::<NS>(q)?),
+        warm: p_prev.map(columns::<NS>).transpose()?.map(MatRef::new),
     };
-    let report = solver::solve(&inputs, &mut MatMut::new(&mut pb), &mut work, settings)?;
-    for (j, col) in pb.iter().enumerate() {
-        for (i, v) in col.iter().enumerate() {
-            p[i + j * NS] = *v;
-        }
-    }
-    Ok(report)
+    // The solver starts from a zero P, as the fixed-size entry's.
+    let p = columns_mut::<NS>(p)?;
+    *p = [[0.0; NS]; NS];
+    solver::solve(&inputs, &mut MatMut::new(p), &mut work, settings)
 }
 
 /// Dynamic-order solve: `a`, `s`, `q` (and `p_prev`, `p`) are n×n column-major slices
-/// (length ≥ n²), 1 ≤ n ≤ [`MAX_DYN_ORDER`]. Writes P into `p[..n²]`. The runtime n selects
+/// (length ≥ n²), 1 ≤ n ≤ [`MAX_DYN_ORDER`]. Writes P into `p[..n²]` (after an error, `p`
+/// holds no solution). The runtime n selects
 /// the same engine instantiation the fixed-size entry [`solve`] / [`solve_warm`] uses for
 /// N = n: one algorithm, compile-time sizes in both.
 pub fn solve_dyn(
