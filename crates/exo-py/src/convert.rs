@@ -182,14 +182,11 @@ impl ColMajor {
 
     /// Makes `self` rows×cols and returns its entries (not cleared).
     pub fn reshape(&mut self, rows: usize, cols: usize) -> &mut [f64] {
-        let len = rows * cols;
         (self.rows, self.cols) = (rows, cols);
-        if len > Self::INLINE {
-            self.heap.resize(len, 0.0);
-            &mut self.heap
-        } else {
-            &mut self.inline[..len]
+        if rows * cols > Self::INLINE {
+            self.heap.resize(rows * cols, 0.0);
         }
+        self.values_mut()
     }
 
     pub fn values(&self) -> &[f64] {
@@ -198,6 +195,15 @@ impl ColMajor {
             &self.heap
         } else {
             &self.inline[..len]
+        }
+    }
+
+    pub fn values_mut(&mut self) -> &mut [f64] {
+        let len = self.rows * self.cols;
+        if len > Self::INLINE {
+            &mut self.heap
+        } else {
+            &mut self.inline[..len]
         }
     }
 

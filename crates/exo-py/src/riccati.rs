@@ -112,7 +112,7 @@ impl PyRiccatiReport {
 /// (then it is symmetrized).
 fn check_symmetric(m: &mut ColMajor, name: &str) -> PyResult<()> {
     let n = m.rows();
-    let v = m.reshape(n, n);
+    let v = m.values_mut();
     let big = v.iter().fold(0.0f64, |m, x| running_max(m, x.abs()));
     for i in 0..n {
         for j in i + 1..n {
