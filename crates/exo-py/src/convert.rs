@@ -62,13 +62,14 @@ fn with_row_major<R>(
     finite: bool,
     copy: impl FnOnce(&[f64]) -> R,
 ) -> PyResult<R> {
-    let first_bad = |values: &[f64]| {
+    let take = |values: &[f64]| {
         // One pass without an early exit (it vectorizes); the search only when it failed.
-        if values.iter().fold(true, |ok, v| ok & v.is_finite()) {
+        let bad = if !finite || values.iter().fold(true, |ok, v| ok & v.is_finite()) {
             None
         } else {
             values.iter().position(|v| !v.is_finite()).map(|i| (i, values[i]))
-        }
+        };
+        (copy(values), bad)
     };
     // `as_slice` also accepts Fortran order, whose memory is not the row-major entries.
     let c_order = array.is_c_contiguous();
@@ -77,11 +78,11 @@ fn with_row_major<R>(
     // array's data outlives a call of this crate. (rust-numpy's `to_vec` relies on the same;
     // its borrow tracking, `try_readonly`, would double the cost of reading a 4×4 matrix.)
     let (out, bad) = match c_order.then(|| unsafe { array.as_slice() }) {
-        Some(Ok(values)) => (copy(values), if finite { first_bad(values) } else { None }),
+        Some(Ok(values)) => take(values),
         _ => {
             let view = array.try_readonly().map_err(|e| error(Kind::Input, format!("{name}: cannot be read ({e})")))?;
             let values: Vec<f64> = view.as_array().iter().copied().collect();
-            (copy(&values), if finite { first_bad(&values) } else { None })
+            take(&values)
         }
     };
     match bad {
