@@ -675,7 +675,7 @@ class HinfKalmanFilter:
         H: object = None,
         x0: object = None,
         P0: object = None,
-        substeps: int = 4,
+        substeps: int = 1,
     ) -> None:
         if not (math.isfinite(dt) and dt > 0.0):
             raise ParameterError(f"dt must be finite and > 0, got {dt!r}")

@@ -11,7 +11,7 @@ use std::time::Instant;
 use common::{cold_controller_settings, controller_settings, filter_settings, lifecycle_settings, model, DT};
 use criterion::{criterion_group, criterion_main, Criterion};
 use exo_core::control::{JointController, RefPoint, StateEstimator, Trajectory};
-use exo_core::filter::HinfKalmanFilter;
+use exo_core::filter::{HinfKalmanFilter, DEFAULT_SUBSTEPS};
 use exo_core::hinf::HinfController;
 use exo_core::lifecycle::{EffortCommand, ExoController, JointMeasurement};
 use exo_core::trajectory::{gait, Multisine, Sine};
@@ -28,7 +28,8 @@ fn benches(c: &mut Criterion) {
     c.bench_function("model/jacobians", |b| b.iter(|| m.jacobians(black_box(&x), black_box(&u))));
     c.bench_function("plant/step_rk4x4", |b| b.iter(|| plant::step(&m, black_box(&x), &u, &Vec2::zeros(), DT, 4)));
 
-    let mut filter = HinfKalmanFilter::new(m, DT, 2, filter_settings(), x, Mat4::identity() * 1e-4).expect("filter");
+    let mut filter =
+        HinfKalmanFilter::new(m, DT, DEFAULT_SUBSTEPS, filter_settings(), x, Mat4::identity() * 1e-4).expect("filter");
     let y = Vec2::new(x[0], x[2]);
     c.bench_function("filter/step", |b| b.iter(|| StateEstimator::update(&mut filter, black_box(&y), &u)));
 

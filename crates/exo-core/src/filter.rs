@@ -297,6 +297,13 @@ impl LinearHinfFilter {
     }
 }
 
+/// RK4 steps per sample of the time update unless chosen otherwise: one. Over a 1 ms sample
+/// along the gait one step is within 4e-13 rad and 3.1e-12 rad/s of the exact flow (a
+/// 256-step integration; test `one_rk4_step_per_millisecond_is_far_below_the_noise`), seven
+/// orders of magnitude below the process noise of a typical design (√Q ≈ 1e-5 rad,
+/// 3e-3 rad/s); the error grows as dt⁵, so slow rates (dt ≳ 10 ms) may want more.
+pub const DEFAULT_SUBSTEPS: u32 = 1;
+
 /// The H∞ Kalman filter on the exoskeleton: measurement update of [`LinearHinfFilter`]; time
 /// update x̂⁻(k+1) = x̂(k) propagated through the nonlinear model over `dt` with the held torque
 /// (RK4, [`plant::step`]), P⁻(k+1) = F P Fᵀ + Q with F = e^{A dt} ([`plant::expm`]: [6/6]
@@ -522,5 +529,29 @@ mod tests {
         // The velocities were initialised 0.5 rad/s off; after 0.3 s they are tracked.
         let err = (est - measured).abs();
         assert!(err[1] < 1e-3 && err[3] < 1e-3, "{err:?}");
+    }
+
+    #[test]
+    fn one_rk4_step_per_millisecond_is_far_below_the_noise() {
+        // DEFAULT_SUBSTEPS: along the gait, with its feedforward torque, one RK4 step over
+        // 1 ms against 256 (exact to rounding); measured 4.0e-13 rad and 3.1e-12 rad/s.
+        use crate::control::Trajectory;
+        let Ok(m) = Exoskeleton::new(ExoParams::adult_default()) else { unreachable!() };
+        let gait = crate::trajectory::gait();
+        let (mut angle, mut velocity) = (0.0f64, 0.0f64);
+        for k in 0..300 {
+            let r = gait.at(f64::from(k) * 7e-3);
+            let u = m.inverse_dynamics(&r.q, &r.dq, &r.ddq);
+            let (Ok(one), Ok(exact)) = (
+                plant::step(&m, &r.state(), &u, &Vec2::zeros(), 1e-3, DEFAULT_SUBSTEPS),
+                plant::step(&m, &r.state(), &u, &Vec2::zeros(), 1e-3, 256),
+            ) else {
+                unreachable!()
+            };
+            let err = (one - exact).abs();
+            angle = angle.max(err[0]).max(err[2]);
+            velocity = velocity.max(err[1]).max(err[3]);
+        }
+        assert!(angle < 1e-12 && velocity < 1e-11, "{angle:e} rad, {velocity:e} rad/s");
     }
 }

@@ -3,7 +3,7 @@
 
 use exo_core::control::{EstimatorStatus, StateEstimator};
 use exo_core::filter::{
-    angle_measurement, FilterError, FilterSettings, HinfKalmanFilter, LinearHinfFilter, UpdateKind,
+    angle_measurement, FilterError, FilterSettings, HinfKalmanFilter, LinearHinfFilter, UpdateKind, DEFAULT_SUBSTEPS,
 };
 use exo_core::types::{Mat4, Mat4x2, Vec2, Vec4};
 use numpy::{PyArray1, PyArray2};
@@ -62,7 +62,8 @@ fn read_settings(
 
 /// The H∞ Kalman filter on the exoskeleton (Simon 2006, ch. 11; the paper's section 5):
 /// measurement update D = [I − θWP⁻ + HᵀR⁻¹HP⁻]⁻¹, K = P⁻DHᵀR⁻¹; time update through the
-/// nonlinear model (RK4, `substeps`) and F = e^{A dt} of the linearization at (x̂, u).
+/// nonlinear model (RK4, `substeps` steps per sample: one by default, within 4e-13 rad of the exact
+/// flow at 1 kHz) and F = e^{A dt} of the linearization at (x̂, u).
 /// When the existence condition P⁻⁻¹ − θW + HᵀR⁻¹H ≻ 0 fails, that update uses θ = 0 and
 /// `fallbacks` counts it. Used by `simulate` as the estimator: a copy, reset to the run's
 /// `x_hat0` (default its x0) and P0, so this object is not changed by a simulation.
@@ -74,7 +75,7 @@ pub struct PyHinfKalmanFilter(pub HinfKalmanFilter);
 #[allow(non_snake_case)]
 impl PyHinfKalmanFilter {
     #[new]
-    #[pyo3(signature = (model, dt, Q, R, theta = 0.0, W = None, H = None, x0 = None, P0 = None, substeps = 4))]
+    #[pyo3(signature = (model, dt, Q, R, theta = 0.0, W = None, H = None, x0 = None, P0 = None, substeps = i64::from(DEFAULT_SUBSTEPS)))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         model: PyRef<'_, PyExoskeleton>,

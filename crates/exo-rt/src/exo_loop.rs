@@ -4,7 +4,7 @@
 //! separately from the whole tick (which includes the plant simulation).
 
 use exo_core::control::Trajectory;
-use exo_core::filter::FilterSettings;
+use exo_core::filter::{FilterSettings, DEFAULT_SUBSTEPS};
 use exo_core::hinf::HinfSettings;
 use exo_core::lifecycle::{
     EffortCommand, ExoController, JointMeasurement, LifecycleError, LifecycleSettings, UpdateStatus,
@@ -40,7 +40,7 @@ pub fn default_settings(rate_hz: f64) -> LifecycleSettings {
             theta: 1e-3,
             ..FilterSettings::new(Mat4::from_diagonal(&Vec4::new(1e-10, 1e-5, 1e-10, 1e-5)), Mat2::identity() * 1e-6)
         },
-        filter_substeps: 2,
+        filter_substeps: DEFAULT_SUBSTEPS,
         filter_p0: Mat4::identity() * 1e-4,
     }
 }

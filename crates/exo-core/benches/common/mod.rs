@@ -4,7 +4,7 @@
 // Each benchmark binary uses a part of this module; a failing set-up should stop loudly.
 #![allow(dead_code, clippy::expect_used)]
 
-use exo_core::filter::FilterSettings;
+use exo_core::filter::{FilterSettings, DEFAULT_SUBSTEPS};
 use exo_core::hinf::HinfSettings;
 use exo_core::lifecycle::LifecycleSettings;
 use exo_core::riccati::{self, RiccatiSettings};
@@ -70,7 +70,7 @@ pub fn lifecycle_settings(controller: HinfSettings) -> LifecycleSettings {
         update_rate_hz: 1.0 / DT,
         controller,
         filter: filter_settings(),
-        filter_substeps: 2,
+        filter_substeps: DEFAULT_SUBSTEPS,
         filter_p0: Mat4::identity() * 1e-4,
     }
 }
