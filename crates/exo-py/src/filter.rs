@@ -71,11 +71,15 @@ fn read_settings(
 #[derive(Clone)]
 pub struct PyHinfKalmanFilter(pub HinfKalmanFilter);
 
+// The signature's default is a literal, so that Python's `inspect` (and the stubs' check) can
+// read it; it is the core's default.
+const _: () = assert!(DEFAULT_SUBSTEPS == 1);
+
 #[pymethods]
 #[allow(non_snake_case)]
 impl PyHinfKalmanFilter {
     #[new]
-    #[pyo3(signature = (model, dt, Q, R, theta = 0.0, W = None, H = None, x0 = None, P0 = None, substeps = i64::from(DEFAULT_SUBSTEPS)))]
+    #[pyo3(signature = (model, dt, Q, R, theta = 0.0, W = None, H = None, x0 = None, P0 = None, substeps = 1))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         model: PyRef<'_, PyExoskeleton>,
