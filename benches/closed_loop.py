@@ -2,8 +2,8 @@
 
 The run: ``gait_free`` (periodic spline reference), 10 s at 1 kHz (10 000 samples), the H∞
 controller of the default ``Design`` (feedforward mode, a Riccati solve every sample), the H∞
-Kalman filter on noisy angles (σ = 0.05°), 4 RK4 substeps, a 5° initial offset — the loop of
-``exohinf reproduce``. The Rust run is timed ``--repeat`` times (default 9, at least 7) after one
+Kalman filter on noisy angles (σ = 0.05°; one RK4 step per sample), the plant by RK4 with 4
+substeps, a 5° initial offset — the loop of ``exohinf reproduce``. The Rust run is timed ``--repeat`` times (default 9, at least 7) after one
 warm-up, and the median reported (target: ≤ 50 ms). The NumPy reference (``exohinf.reference``)
 runs the same loop on the first ``--numpy-seconds`` (default 1 s) with the Rust run's own angle
 noise (recovered as y − x), timed ``--numpy-repeat`` times (default 1); its time is scaled
@@ -165,7 +165,7 @@ def main() -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
 
-    print(f"gait_free, {DURATION:g} s at 1 kHz, H∞ controller + H∞ filter, 4 RK4 substeps")
+    print(f"gait_free, {DURATION:g} s at 1 kHz, H∞ controller + H∞ filter, plant RK4 with 4 substeps")
     print(
         f"Rust   (exohinf.simulate): median {rust_median * 1e3:.1f} ms over {args.repeat} runs "
         f"(min {min(rust_s) * 1e3:.1f}, max {max(rust_s) * 1e3:.1f}; {report['rust']['per_sample_us']:.2f} µs/sample) "
