@@ -605,16 +605,17 @@ fn check_len(len: usize, needed: usize, what: &'static str) -> Result<(), Riccat
     }
 }
 
+/// What [`columns`] and [`columns_mut`] report for a slice shorter than NS².
+const SHORT_SLICE: RiccatiError = RiccatiError::InvalidArgument { what: "a matrix has fewer than n*n entries" };
+
 /// The first NS² entries of a column-major slice, seen as NS columns (no copy).
 fn columns<const NS: usize>(m: &[f64]) -> Result<&[[f64; NS]; NS], RiccatiError> {
-    let short = RiccatiError::InvalidArgument { what: "a matrix has fewer than n*n entries" };
-    m.as_chunks::<NS>().0.get(..NS).and_then(|c| c.try_into().ok()).ok_or(short)
+    m.as_chunks::<NS>().0.get(..NS).and_then(|c| c.try_into().ok()).ok_or(SHORT_SLICE)
 }
 
 /// [`columns`], mutable.
 fn columns_mut<const NS: usize>(m: &mut [f64]) -> Result<&mut [[f64; NS]; NS], RiccatiError> {
-    let short = RiccatiError::InvalidArgument { what: "a matrix has fewer than n*n entries" };
-    m.as_chunks_mut::<NS>().0.get_mut(..NS).and_then(|c| c.try_into().ok()).ok_or(short)
+    m.as_chunks_mut::<NS>().0.get_mut(..NS).and_then(|c| c.try_into().ok()).ok_or(SHORT_SLICE)
 }
 
 fn solve_dyn_in<const NS: usize, const MS: usize>(
