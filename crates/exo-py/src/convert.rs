@@ -156,9 +156,10 @@ pub fn matrix(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<(usize, usize, Vec
 }
 
 /// A matrix of any shape read from Python, column-major as the core takes it, on the stack up
-/// to an 8×8 (the exoskeleton's 4×4 included); larger ones go to the heap, where the O(n³)
-/// work on them dwarfs an allocation. Filled in place (moving it would cost more than filling
-/// it).
+/// to the exoskeleton's 4×4; larger ones go to the heap, where the O(n³) work on them dwarfs an
+/// allocation (and the stack copy stays small: a Riccati call makes seven, each zeroed when
+/// made — with room for an 8×8 that zeroing was 0.75 k of a 4×4 call's 4.5 k instructions).
+/// Filled in place (moving it would cost more than filling it).
 pub struct ColMajor {
     rows: usize,
     cols: usize,
@@ -167,7 +168,7 @@ pub struct ColMajor {
 }
 
 impl ColMajor {
-    const INLINE: usize = 64;
+    const INLINE: usize = 16;
 
     pub const fn new() -> Self {
         Self { rows: 0, cols: 0, inline: [0.0; Self::INLINE], heap: Vec::new() }
@@ -237,17 +238,13 @@ impl ColMajor {
 
 /// `out` (column-major rows×cols) = the row-major rows×cols `values`.
 fn transpose_into(rows: usize, cols: usize, values: &[f64], out: &mut [f64]) {
-    if cols == 0 {
+    if rows == 0 || cols == 0 {
         return;
     }
-    for (i, row) in values.chunks_exact(cols).take(rows).enumerate() {
-        // Row i goes to entries i, i + rows, i + 2 rows, … of `out`.
-        let mut k = i;
-        for v in row {
-            if let Some(o) = out.get_mut(k) {
-                *o = *v;
-            }
-            k += rows;
+    // Column j of `out` gathers entries j, j + cols, j + 2 cols, … of `values`.
+    for (j, column) in out.chunks_exact_mut(rows).take(cols).enumerate() {
+        for (o, v) in column.iter_mut().zip(values.iter().skip(j).step_by(cols)) {
+            *o = *v;
         }
     }
 }

@@ -907,7 +907,10 @@ fn reflect_right<const LD: usize, const R: usize>(
 
 /// H = I − τ v vᵀ applied from the right to rows r0..r1, columns c0..c0+len(v), in column
 /// (axpy) form — w = H[r0..r1, cols] v, then H[:, c] −= (τ w) v_c — so that every loop runs
-/// down a contiguous column: the Hessenberg reduction's long reflectors.
+/// down a contiguous column: the Hessenberg reduction's long reflectors. Inlined into each
+/// reduction step, whose constant column index fixes the loop lengths: the Python extension's
+/// inliner had left it outlined, and its 8×8 reduction took 3.56 k instructions instead of 2.84 k.
+#[inline(always)]
 fn reflect_right_axpy<const LD: usize>(t: &mut MatMut<'_, LD>, v: &[f64], tau: f64, r0: usize, r1: usize, c0: usize) {
     if r0 >= r1 || r1 > LD {
         return;
