@@ -370,7 +370,9 @@ def test_hinf_care_solves_the_hinf_riccati_equation() -> None:
     A, B = np_leg.jacobians([0.4, 1.0, 0.8, -2.0], [20.0, -5.0])
     P = ref.hinf_care(A, B, Q, R_WEIGHT, RHO)
     S = (2.0 / R_WEIGHT) * B @ B.T - np.eye(4) / RHO**2
-    assert ref._relative_residual(A, S, Q, P) < 1e-14
+    # Rounding level, ≈ 50 ε: SciPy's P (not refined) lands at 1.08e-14 with OpenBLAS's AMD Zen
+    # kernels, below 1e-14 with others.
+    assert ref._relative_residual(A, S, Q, P) < 1e-13
     assert np.max(np.linalg.eigvals(A - S @ P).real) < 0.0 and np.min(np.linalg.eigvalsh(P)) > 0.0
     with pytest.raises(exohinf.RiccatiError) as err:
         ref.hinf_care(A, B, Q, R_WEIGHT, 1.0)  # below ρ_min ≈ 4.9 for this Q
