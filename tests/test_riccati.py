@@ -8,15 +8,14 @@ R̃ = block_diag((r/2) I, −ρ² I), since B̃ R̃⁻¹ B̃ᵀ = S.
 Every comparison is made only where the reference itself is trustworthy: it returned, its
 solution is stabilizing, its own relative residual is ≤ 1e-10 and (for H∞) it is positive
 definite. Wherever we return a solution its relative residual (the report's definition, below)
-must be ≤ 1e-12. On the well-conditioned classes the solutions must agree to 1e-9 relative
-(Frobenius). On the ill-conditioned classes (ρ = 1.001 ρ_min, badly scaled data) no
-double-precision solver meets 1e-9 in every case — against the exact solution slycot errs by up
-to 2e-5, we by up to 5e-7 and SciPy by up to 4e-10 — so every disagreement above 1e-9 is settled by
-a 32-digit solution (mpmath Newton iteration) of the data as given: our solver must solve the
-equation of the S it formed to a class bound, and its error against the data stays within
-regression bounds. That SciPy's
-extended pencil, which never forms S, is the more accurate method there is kept as a strict xfail
-(within 10× SciPy's error), as is the literal 1e-9 agreement.
+must be ≤ 1e-12. The solutions must agree to 1e-9 relative (Frobenius)
+with SciPy on every class. On the ill-conditioned classes (ρ = 1.001 ρ_min, badly scaled data)
+the double-precision S = (2/r)BBᵀ − ρ⁻²I (or B R⁻¹ Bᵀ) is a rounding that alone moves P by up to
+5e-7; our refinement evaluates its residual with the factors of S (exact in double-double), SciPy's
+extended pencil never forms S, slycot does (and errs by up to 2e-5). Every disagreement above
+1e-9 is settled by a 32-digit solution (mpmath Newton iteration) of the data as given: ours must
+be within tight regression bounds of it, and a disagreement with SciPy is allowed only where that
+solution shows SciPy to be the one in error.
 BLAS is pinned to one thread (a multi-threaded OpenBLAS makes a 4×4 SciPy solve 10× slower on a
 small shared box). Run with ``-s`` to see the per-class summary.
 """
@@ -115,8 +114,8 @@ def rel(P, Pr):
 
 def exact_weight(B, R=None, r=None, rho=None):
     """S of the data as given, in 32-digit arithmetic: B R⁻¹ Bᵀ (LQR) or (2/r) B Bᵀ − ρ⁻² I (H∞).
-    The double-precision S our solver and slycot form is rounded, and on the ill-conditioned
-    classes that rounding alone moves P by up to ~1e-7 (`formed_weight`)."""
+    The double-precision S slycot forms (and our Schur step) is rounded, and on the
+    ill-conditioned classes that rounding alone moves P by up to ~5e-7."""
     mp.mp.dps = 32
     Bm = mp.matrix(B.tolist())
     if R is not None:
@@ -150,39 +149,6 @@ def exact_solution(A, Sm, Q, P0, dps=32, steps=8):
             for j in range(n):
                 P[i, j] += d[i + j * n]
     return np.array([[float(P[i, j]) for j in range(n)] for i in range(n)])
-
-
-def formed_weight(B, R=None, r=None, rho=None):
-    """The double-precision S the core forms from the data, bit for bit (Python floats, no BLAS):
-    `hinf_weight_dyn`'s Σ_k (2/r · B_ik) B_jk − ρ⁻² on the diagonal, or `care_weight_dyn`'s
-    B (R⁻¹ Bᵀ) for the diagonal R of these problems (one division per entry, then the
-    symmetrization)."""
-    n, m = B.shape
-    Bl = B.tolist()
-    S = [[0.0] * n for _ in range(n)]
-    if R is None:
-        wb, wl = 2.0 / r, 1.0 / (rho * rho)
-        for j in range(n):
-            for i in range(j, n):
-                v = 0.0
-                for k in range(m):
-                    v += wb * Bl[i][k] * Bl[j][k]
-                if i == j:
-                    v -= wl
-                S[i][j] = S[j][i] = v
-        return mp.matrix(S)
-    assert np.count_nonzero(R - np.diag(np.diag(R))) == 0, "replicated for a diagonal R only"
-    x = [[Bl[j][c] / float(R[c, c]) for j in range(n)] for c in range(m)]
-    for j in range(n):
-        for i in range(n):
-            v = 0.0
-            for c in range(m):
-                v += Bl[i][c] * x[c][j]
-            S[i][j] = v
-    for j in range(n):
-        for i in range(j + 1, n):
-            S[i][j] = S[j][i] = 0.5 * (S[i][j] + S[j][i])
-    return mp.matrix(S)
 
 
 WELL_CONDITIONED = ("lqr", "hinf", "exoskeleton")
@@ -285,7 +251,7 @@ def results(problems):
                  ours_fail_where_slycot_good=0, max_rel_scipy=0.0, max_rel_slycot=0.0,
                  max_residual=0.0, over_agree_scipy=0, over_agree_slycot=0, examples=[],
                  refereed=0, max_err_ours=0.0, max_err_scipy=0.0, max_err_slycot=0.0, worse_than_scipy=[],
-                 max_err_ours_formed_s=0.0),
+                 scipy_in_error=0),
         )
         st["problems"] += 1
         if ours is not None:
@@ -320,11 +286,12 @@ def results(problems):
             st["max_err_ours"] = max(st["max_err_ours"], e_ours)
             for name, P in good.items():
                 st[f"max_err_{name}"] = max(st[f"max_err_{name}"], rel(P, X))
-            # The solver's own error: against the exact solution of the S it formed.
-            e_formed = rel(ours, exact_solution(A, formed_weight(B, **weights), Q, ours))
-            st["max_err_ours_formed_s"] = max(st["max_err_ours_formed_s"], e_formed)
-            if "scipy" in good and e_ours > max(AGREE, 10 * rel(good["scipy"], X)):
-                st["worse_than_scipy"].append((e_ours, rel(good["scipy"], X), e_formed))
+            if "scipy" in good:
+                e_scipy = rel(good["scipy"], X)
+                if e_ours > max(AGREE, 10 * e_scipy):
+                    st["worse_than_scipy"].append((e_ours, e_scipy))
+                if rel(ours, good["scipy"]) > AGREE and e_scipy > 100 * e_ours:
+                    st["scipy_in_error"] += 1
     print("\nRiccati validation summary (relative Frobenius errors):")
     for cls, st in stats.items():
         print(
@@ -338,8 +305,8 @@ def results(problems):
             print(
                 f"  {'':24s} vs 32-digit solution on the {st['refereed']} disagreements: ours {st['max_err_ours']:.1e}, "
                 f"scipy {st['max_err_scipy']:.1e}, slycot {st['max_err_slycot']:.1e}; "
-                f"ours against the solution of its own S {st['max_err_ours_formed_s']:.1e}; "
-                f"worse than 10x scipy: {len(st['worse_than_scipy'])}"
+                f"worse than 10x scipy: {len(st['worse_than_scipy'])}, "
+                f"over 1e-9 from scipy where scipy errs: {st['scipy_in_error']}"
             )
     return stats
 
@@ -369,58 +336,42 @@ def test_agreement_with_scipy_and_slycot_on_well_conditioned_classes(results):
         assert st["max_rel_slycot"] <= AGREE, (cls, st["max_rel_slycot"])
 
 
-# Against the exact solution of the data as given, SciPy's extended-pencil QZ — which never
-# forms S — is the more accurate method on the ill-conditioned classes (worst errors: ours 8.8e-9,
-# 7.6e-8, 4.6e-7; SciPy's 2.9e-11, 7.7e-13, 4.3e-10): rounding S = B R⁻¹ Bᵀ (or (2/r)BBᵀ − ρ⁻²I)
-# to double alone moves P that far. The solver itself is accurate on the equation it forms (the
-# next test). An earlier version refereed with the solution of NumPy's own rounded S, which
-# shared that rounding and let the verdict depend on the machine's BLAS kernels.
-ILL_CONDITIONED_PARAMS = ["hinf_near_rho_min", "badly_conditioned_lqr", "badly_conditioned_hinf"]
+def test_agreement_with_scipy_on_ill_conditioned_classes(results):
+    # 1e-9 with SciPy where it succeeds, save where the 32-digit solution shows SciPy to be
+    # more than 100× further from it than we are (none on this problem set: the literal maxima
+    # are 2.3e-11 near ρ_min, 7.7e-13 badly scaled LQR, 4.3e-10 badly scaled H∞ — SciPy's own
+    # errors; they depend on its BLAS kernels, ours do not).
+    for cls in ILL_CONDITIONED:
+        st = results[cls]
+        assert st["over_agree_scipy"] == st["scipy_in_error"], (cls, st["max_rel_scipy"], st["examples"][:2])
 
 
-@pytest.mark.xfail(strict=True, reason="forming S in double costs more accuracy on the ill-conditioned "
-                   "classes than SciPy's extended pencil loses (see the comment above)")
-@pytest.mark.parametrize("cls", ILL_CONDITIONED_PARAMS)
-def test_ill_conditioned_classes_against_the_32_digit_solution(results, cls):
-    # Where we and a reference disagree by more than 1e-9, we would be within 1e-9 of the exact
-    # solution or within a factor 10 of SciPy's own error.
-    st = results[cls]
-    assert not st["worse_than_scipy"], (cls, st["worse_than_scipy"][:3])
-
-
-def test_ill_conditioned_classes_solve_the_equation_they_form(results):
-    # The solver's own error on the disagreements: against the exact solution of the S it formed
-    # (`formed_weight`, bit for bit). Measured: 8.2e-12 near ρ_min, 2.5e-11 badly scaled LQR,
-    # 3.9e-9 badly scaled H∞ (whose S-rounding alone costs 4.2e-7).
-    bounds = {"hinf_near_rho_min": 1e-10, "badly_conditioned_lqr": 1e-9, "badly_conditioned_hinf": 1e-8}
-    for cls, bound in bounds.items():
-        assert results[cls]["max_err_ours_formed_s"] <= bound, (cls, results[cls]["max_err_ours_formed_s"])
+def test_ill_conditioned_classes_against_the_32_digit_solution(results):
+    # Where we and a reference disagree by more than 1e-9, we are within 1e-9 of the exact
+    # solution of the data or within a factor 10 of SciPy's own error.
+    for cls in ILL_CONDITIONED:
+        st = results[cls]
+        assert not st["worse_than_scipy"], (cls, st["worse_than_scipy"][:3])
 
 
 def test_ill_conditioned_error_bounds(results):
-    # Regression bounds on the measured worst errors against the exact solution of the data
-    # (SciPy's in brackets): near ρ_min 8.8e-9 (2.9e-11), badly scaled LQR 7.6e-8 (7.7e-13),
-    # H∞ 4.6e-7 (4.3e-10).
-    bounds = {"hinf_near_rho_min": 1e-7, "badly_conditioned_lqr": 1e-6, "badly_conditioned_hinf": 1e-6}
-    for cls, bound in bounds.items():
-        assert results[cls]["max_err_ours"] <= bound, (cls, results[cls]["max_err_ours"])
-
-
-@pytest.mark.xfail(strict=True, reason="on ρ = 1.001 ρ_min and badly scaled data no double-precision solver "
-                   "(SciPy and slycot included) agrees with the others to 1e-9; see the 32-digit comparison")
-def test_literal_1e9_agreement_on_ill_conditioned_classes(results):
+    # Regression bounds on the measured worst errors against the exact solution of the data on
+    # the disagreements (SciPy's in brackets): near ρ_min 4.2e-13 (4.1e-11), badly scaled LQR
+    # 2.1e-13 (7.7e-13), H∞ 4.6e-14 (4.3e-10). Before the refinement used the factors of S,
+    # the rounding of S cost 8.8e-9, 7.6e-8 and 4.6e-7.
     for cls in ILL_CONDITIONED:
-        assert results[cls]["max_rel_scipy"] <= AGREE, (cls, results[cls]["max_rel_scipy"])
+        assert 0 < results[cls]["refereed"], cls
+        assert results[cls]["max_err_ours"] <= 5e-12, (cls, results[cls]["max_err_ours"])
 
 
 # --- published examples -----------------------------------------------------------------------
 
 
 # Largest relative difference between the two orderings of the Schur form, per class of the
-# H∞ validation problems (measured: 0 on the well-conditioned ones, where the refinement lands
-# both on the same rounded P; 1.2e-11 at 1.001 ρ_min; 6.9e-10 on badly scaled data, inside
-# their conditioning: SciPy's own error there reaches 2.7e-7).
-ORDERINGS_AGREE = {"hinf": 1e-12, "exoskeleton": 1e-12, "hinf_near_rho_min": 1e-10, "badly_conditioned_hinf": 1e-8}
+# H∞ validation problems (measured: 8.5e-14 random H∞, 9.3e-15 exoskeleton, 4.6e-12 at
+# 1.001 ρ_min, 3.7e-13 on badly scaled data: the refinement on the factors of S takes both to
+# the data's solution).
+ORDERINGS_AGREE = {"hinf": 1e-12, "exoskeleton": 1e-12, "hinf_near_rho_min": 5e-11, "badly_conditioned_hinf": 5e-12}
 
 
 def test_orderings_by_shifts_and_by_swaps_agree(problems):

@@ -205,6 +205,32 @@ impl Data {
         self.l.as_ref().map(|l| (l.cols(), l.values()))
     }
 
+    /// The exact form of the H∞ weight for the refinement ([`riccati::WeightFactor`]):
+    /// S = [B, L] diag(2/r, …, −ρ⁻², …) [B, L]ᵀ, or (2/r) BBᵀ − ρ⁻² I without L (B as it is).
+    fn hinf_factor<'a>(
+        &'a self,
+        r: f64,
+        rho: f64,
+        columns: &'a mut ColMajor,
+        weights: &'a mut ColMajor,
+    ) -> riccati::WeightFactor<'a> {
+        let (n, m) = (self.n(), self.m());
+        let disturbance = 1.0 / (rho * rho);
+        let k = m + self.l().map_or(0, |(k, _)| k);
+        for (i, w) in weights.reshape(k, 1).iter_mut().enumerate() {
+            *w = if i < m { 2.0 / r } else { -disturbance };
+        }
+        match self.l() {
+            Some((_, l)) => {
+                let (b_part, l_part) = columns.reshape(n, k).split_at_mut(n * m);
+                b_part.copy_from_slice(self.b.values());
+                l_part.copy_from_slice(l);
+                riccati::WeightFactor { columns: columns.values(), weights: weights.values(), shift: 0.0 }
+            }
+            None => riccati::WeightFactor { columns: self.b.values(), weights: weights.values(), shift: -disturbance },
+        }
+    }
+
     fn rho_min(&self, r: f64, search: &RhoSearch) -> Result<riccati::RhoMin, RiccatiError> {
         let (a, b, q) = (self.a.values(), self.b.values(), self.q.values());
         riccati::rho_min_dyn(self.n(), self.m(), a, b, q, r, self.l(), &RiccatiSettings::default(), search)
@@ -260,9 +286,21 @@ fn hinf_solve<'py>(
     let warm = warm_start.is_some().then(|| warm.values());
     let mut s = ColMajor::new();
     riccati::hinf_weight_dyn(n, m, d.b.values(), r, rho, d.l(), s.reshape(n, n)).map_err(|e| to_py(e, ""))?;
+    let (mut columns, mut weights) = (ColMajor::new(), ColMajor::new());
+    let factor = d.hinf_factor(r, rho, &mut columns, &mut weights);
     let mut p = ColMajor::new();
-    let result =
-        py.detach(|| riccati::solve_dyn(n, d.a.values(), s.values(), d.q.values(), warm, p.reshape(n, n), &settings));
+    let result = py.detach(|| {
+        riccati::solve_dyn_factored(
+            n,
+            d.a.values(),
+            s.values(),
+            d.q.values(),
+            Some(&factor),
+            warm,
+            p.reshape(n, n),
+            &settings,
+        )
+    });
     match result {
         Ok(report) => Ok((p.to_py(py)?, report)),
         Err(e @ (RiccatiError::NonFiniteInput | RiccatiError::InvalidArgument { .. })) => Err(to_py(e, "")),
@@ -416,11 +454,30 @@ fn care<'py>(
     check_symmetric(&mut rw, "R")?;
     let mut s = ColMajor::new();
     riccati::care_weight_dyn(n, m, d.b.values(), rw.values(), s.reshape(n, n)).map_err(|e| to_py(e, ""))?;
+    // A diagonal R (the usual weighting): S = B diag(1/R_ii) Bᵀ exactly, for the refinement.
+    let diagonal = (0..m).all(|j| (0..m).all(|i| i == j || rw.values()[i + j * m] == 0.0));
+    let mut inverse = ColMajor::new();
+    for (j, w) in inverse.reshape(m, 1).iter_mut().enumerate() {
+        *w = 1.0 / rw.values()[j + j * m];
+    }
+    let factor =
+        diagonal.then(|| riccati::WeightFactor { columns: d.b.values(), weights: inverse.values(), shift: 0.0 });
     let mut p = ColMajor::new();
     // Only P is returned: the acceptance tests run on certificates, not on spectra.
     let settings = RiccatiSettings { spectra: false, ..RiccatiSettings::care() };
-    py.detach(|| riccati::solve_dyn(n, d.a.values(), s.values(), d.q.values(), None, p.reshape(n, n), &settings))
-        .map_err(|e| to_py(e, ""))?;
+    py.detach(|| {
+        riccati::solve_dyn_factored(
+            n,
+            d.a.values(),
+            s.values(),
+            d.q.values(),
+            factor.as_ref(),
+            None,
+            p.reshape(n, n),
+            &settings,
+        )
+    })
+    .map_err(|e| to_py(e, ""))?;
     p.to_py(py)
 }
 

@@ -559,6 +559,14 @@ pub(crate) const fn pow2(j: i32) -> f64 {
     f64::from_bits(((1023 + j) as u64) << 52)
 }
 
+/// x·2^k for |k| ≤ 4088, in four powers of two of one sign (a single one overflows beyond
+/// ±1023): exact while the result is a normal number, the intermediate values moving
+/// monotonically towards it.
+pub(crate) fn times_pow2(x: f64, k: i32) -> f64 {
+    let quarter = k / 4;
+    x * pow2(quarter) * pow2(quarter) * pow2(quarter) * pow2(k - 3 * quarter)
+}
+
 #[cfg(test)]
 mod tests {
     use super::binary_exponent;

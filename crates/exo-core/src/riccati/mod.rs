@@ -501,6 +501,7 @@ fn solve_in<const N: usize, const MS: usize>(
         s: MatRef::new(&s.data.0),
         q: MatRef::new(&q.data.0),
         warm: warm.map(|w| MatRef::new(&w.data.0)),
+        factor: None,
     };
     let report = solver::solve(&inputs, &mut MatMut::new(&mut p.data.0), &mut work, settings)?;
     Ok(RiccatiSolution { p, report })
@@ -622,22 +623,49 @@ fn solve_dyn_in<const NS: usize, const MS: usize>(
     a: &[f64],
     s: &[f64],
     q: &[f64],
+    factor: Option<&WeightFactor<'_>>,
     p_prev: Option<&[f64]>,
     p: &mut [f64],
     settings: &RiccatiSettings,
 ) -> Result<RiccatiReport, RiccatiError> {
     let mut work = solver::Workspace::<NS, MS>::new();
+    let factor = match factor {
+        Some(f) => {
+            let k = f.weights.len();
+            let g = f.columns.as_chunks::<NS>().0.get(..k).ok_or(SHORT_FACTOR)?;
+            Some(newton::Factor { g, w: f.weights, shift: f.shift, exp: 0 })
+        }
+        None => None,
+    };
     let inputs = solver::Inputs {
         n: NS,
         a: MatRef::new(columns::<NS>(a)?),
         s: MatRef::new(columns::<NS>(s)?),
         q: MatRef::new(columns::<NS>(q)?),
         warm: p_prev.map(columns::<NS>).transpose()?.map(MatRef::new),
+        factor,
     };
     // The solver starts from a zero P, as the fixed-size entry's.
     let p = columns_mut::<NS>(p)?;
     *p = [[0.0; NS]; NS];
     solver::solve(&inputs, &mut MatMut::new(p), &mut work, settings)
+}
+
+/// What [`solve_dyn_factored`] reports for factor columns shorter than n·k entries.
+const SHORT_FACTOR_WHAT: &str = "the factor of S has fewer than n*k entries for its k weights";
+const SHORT_FACTOR: RiccatiError = RiccatiError::InvalidArgument { what: SHORT_FACTOR_WHAT };
+
+/// The exact form of the weight S = G diag(w) Gᵀ + shift·I that [`solve_dyn_factored`]'s
+/// refinement evaluates its residual with: G is n×k column-major (`columns`, k = the number of
+/// `weights`). The S passed beside it must be its rounding to double (as [`hinf_weight_dyn`] and
+/// [`care_weight_dyn`] make it): the Schur method, the certificates and the closed loop use
+/// that S, the refinement steps the factors — on ill-conditioned equations ε-sized changes of S
+/// move P by many digits, and the data's own solution is what the caller asked for.
+#[derive(Clone, Copy, Debug)]
+pub struct WeightFactor<'a> {
+    pub columns: &'a [f64],
+    pub weights: &'a [f64],
+    pub shift: f64,
 }
 
 /// Dynamic-order solve: `a`, `s`, `q` (and `p_prev`, `p`) are n×n column-major slices
@@ -654,6 +682,22 @@ pub fn solve_dyn(
     p: &mut [f64],
     settings: &RiccatiSettings,
 ) -> Result<RiccatiReport, RiccatiError> {
+    solve_dyn_factored(n, a, s, q, None, p_prev, p, settings)
+}
+
+/// [`solve_dyn`] with the exact form of S for the refinement's residual ([`WeightFactor`];
+/// `None`: S as given). Its entries must be finite (else `NonFiniteInput`).
+#[allow(clippy::too_many_arguments)]
+pub fn solve_dyn_factored(
+    n: usize,
+    a: &[f64],
+    s: &[f64],
+    q: &[f64],
+    factor: Option<&WeightFactor<'_>>,
+    p_prev: Option<&[f64]>,
+    p: &mut [f64],
+    settings: &RiccatiSettings,
+) -> Result<RiccatiReport, RiccatiError> {
     if n == 0 || n > MAX_DYN_ORDER {
         return Err(RiccatiError::InvalidArgument { what: "order must be in 1..=16" });
     }
@@ -665,23 +709,29 @@ pub fn solve_dyn(
     if let Some(p0) = p_prev {
         check_len(p0.len(), n2, "the warm start has fewer than n*n entries")?;
     }
+    if let Some(f) = factor {
+        check_len(f.columns.len(), n * f.weights.len(), SHORT_FACTOR_WHAT)?;
+        if !(f.columns.iter().chain(f.weights).all(|v| v.is_finite()) && f.shift.is_finite()) {
+            return Err(RiccatiError::NonFiniteInput);
+        }
+    }
     match n {
-        1 => solve_dyn_in::<1, 2>(a, s, q, p_prev, p, settings),
-        2 => solve_dyn_in::<2, 4>(a, s, q, p_prev, p, settings),
-        3 => solve_dyn_in::<3, 6>(a, s, q, p_prev, p, settings),
-        4 => solve_dyn_in::<4, 8>(a, s, q, p_prev, p, settings),
-        5 => solve_dyn_in::<5, 10>(a, s, q, p_prev, p, settings),
-        6 => solve_dyn_in::<6, 12>(a, s, q, p_prev, p, settings),
-        7 => solve_dyn_in::<7, 14>(a, s, q, p_prev, p, settings),
-        8 => solve_dyn_in::<8, 16>(a, s, q, p_prev, p, settings),
-        9 => solve_dyn_in::<9, 18>(a, s, q, p_prev, p, settings),
-        10 => solve_dyn_in::<10, 20>(a, s, q, p_prev, p, settings),
-        11 => solve_dyn_in::<11, 22>(a, s, q, p_prev, p, settings),
-        12 => solve_dyn_in::<12, 24>(a, s, q, p_prev, p, settings),
-        13 => solve_dyn_in::<13, 26>(a, s, q, p_prev, p, settings),
-        14 => solve_dyn_in::<14, 28>(a, s, q, p_prev, p, settings),
-        15 => solve_dyn_in::<15, 30>(a, s, q, p_prev, p, settings),
-        16 => solve_dyn_in::<16, 32>(a, s, q, p_prev, p, settings),
+        1 => solve_dyn_in::<1, 2>(a, s, q, factor, p_prev, p, settings),
+        2 => solve_dyn_in::<2, 4>(a, s, q, factor, p_prev, p, settings),
+        3 => solve_dyn_in::<3, 6>(a, s, q, factor, p_prev, p, settings),
+        4 => solve_dyn_in::<4, 8>(a, s, q, factor, p_prev, p, settings),
+        5 => solve_dyn_in::<5, 10>(a, s, q, factor, p_prev, p, settings),
+        6 => solve_dyn_in::<6, 12>(a, s, q, factor, p_prev, p, settings),
+        7 => solve_dyn_in::<7, 14>(a, s, q, factor, p_prev, p, settings),
+        8 => solve_dyn_in::<8, 16>(a, s, q, factor, p_prev, p, settings),
+        9 => solve_dyn_in::<9, 18>(a, s, q, factor, p_prev, p, settings),
+        10 => solve_dyn_in::<10, 20>(a, s, q, factor, p_prev, p, settings),
+        11 => solve_dyn_in::<11, 22>(a, s, q, factor, p_prev, p, settings),
+        12 => solve_dyn_in::<12, 24>(a, s, q, factor, p_prev, p, settings),
+        13 => solve_dyn_in::<13, 26>(a, s, q, factor, p_prev, p, settings),
+        14 => solve_dyn_in::<14, 28>(a, s, q, factor, p_prev, p, settings),
+        15 => solve_dyn_in::<15, 30>(a, s, q, factor, p_prev, p, settings),
+        16 => solve_dyn_in::<16, 32>(a, s, q, factor, p_prev, p, settings),
         _ => Err(RiccatiError::InvalidArgument { what: "order must be in 1..=16" }),
     }
 }

@@ -7,22 +7,42 @@
 //! S the iteration is not monotone and need not converge from an arbitrary start; callers cap it
 //! and check the result (see the solver).
 
-use super::dense::{self, MatMut, MatRef};
+use super::dense::{self, times_pow2, MatMut, MatRef};
 use super::lyapunov::{self, LyapunovWork};
 
-/// The data of one Riccati equation AᵀP + PA + Q − PSP = 0, with ‖Q‖_F.
+/// The data of one Riccati equation AᵀP + PA + Q − PSP = 0, with ‖Q‖_F, and optionally the
+/// exact factored form of S that the double-double residual then uses instead of S.
 #[derive(Clone, Copy)]
 pub(crate) struct Equation<'a, const LD: usize> {
     pub a: MatRef<'a, LD>,
     pub s: MatRef<'a, LD>,
     pub q: MatRef<'a, LD>,
     pub norm_q: f64,
+    pub factor: Option<Factor<'a, LD>>,
 }
 
 impl<'a, const LD: usize> Equation<'a, LD> {
     pub(crate) fn new(a: MatRef<'a, LD>, s: MatRef<'a, LD>, q: MatRef<'a, LD>) -> Self {
-        Self { a, s, q, norm_q: dense::frobenius(LD, LD, q) }
+        Self { a, s, q, norm_q: dense::frobenius(LD, LD, q), factor: None }
     }
+
+    pub(crate) fn with_factor(self, factor: Option<Factor<'a, LD>>) -> Self {
+        Self { factor, ..self }
+    }
+}
+
+/// S = 2^exp (G diag(w) Gᵀ + shift·I) with G's columns `g` (k of them, as many as weights `w`;
+/// `exp` the solver's exact scaling of out-of-range data, 0 otherwise): the
+/// form S is made in — (2/r)BBᵀ − ρ⁻²LLᵀ, or BR⁻¹Bᵀ for a diagonal R — of which the S in
+/// [`Equation::s`] is the rounding to double. On ill-conditioned equations that rounding alone
+/// moves P by up to 5e-7 relative (badly scaled validation problems) where the products of the
+/// factors, exact in double-double, keep the data's own solution.
+#[derive(Clone, Copy)]
+pub(crate) struct Factor<'a, const LD: usize> {
+    pub g: &'a [[f64; LD]],
+    pub w: &'a [f64],
+    pub shift: f64,
+    pub exp: i32,
 }
 
 /// The scale of the relative residual, ‖ |Q| + |Aᵀ||P| + |P||A| + |P||S||P| ‖_F: the
@@ -413,23 +433,67 @@ impl<E: ExactProduct, const LD: usize> Prepared<E, LD> {
 
 /// Double-double accumulators of one column, updated lane by lane (the lanes are independent,
 /// so the loops vectorize).
+#[derive(Clone, Copy)]
 struct Column<const LD: usize> {
     hi: [f64; LD],
     lo: [f64; LD],
 }
 
 impl<const LD: usize> Column<LD> {
-    /// acc += column k of `x` times the scalar entry (k, j) of `b`.
+    const ZERO: Self = Self { hi: [0.0; LD], lo: [0.0; LD] };
+
+    /// acc += x b, exactly up to the accumulation: x a column (with its prepared halves),
+    /// b a scalar.
     #[inline(always)]
-    fn add_scaled<E: ExactProduct>(&mut self, x: &Prepared<E, LD>, k: usize, b: &Prepared<E, LD>, j: usize) {
-        let (bv, bh) = (b.value[j][k], b.half[j][k]);
+    fn add_times<E: ExactProduct>(&mut self, x: &[f64; LD], x_half: &[E::Half; LD], b: f64, b_half: E::Half) {
         for i in 0..LD {
-            let (p, e) = E::two_prod(x.value[k][i], x.half[k][i], bv, bh);
+            let (p, e) = E::two_prod(x[i], x_half[i], b, b_half);
             let (s, f) = dd::two_sum(self.hi[i], p);
             self.hi[i] = s;
             self.lo[i] += f + e;
         }
     }
+
+    /// acc += column k of `x` times the scalar entry (k, j) of `b`.
+    #[inline(always)]
+    fn add_scaled<E: ExactProduct>(&mut self, x: &Prepared<E, LD>, k: usize, b: &Prepared<E, LD>, j: usize) {
+        self.add_times::<E>(&x.value[k], &x.half[k], b.value[j][k], b.half[j][k]);
+    }
+}
+
+/// The columns of W = S P in double-double from the factors S = G diag(w) Gᵀ + shift·I
+/// ([`Factor`]), column-times-scalar products throughout (the lanes vectorize): for each
+/// factor column g, the row y = w gᵀP = w Σ_i g_i P[:, i] (P symmetric), then
+/// W[:, j] += g y_j; finally W += shift · P.
+#[inline(always)]
+fn factored_product<E: ExactProduct, const LD: usize>(f: &Factor<'_, LD>, p: &Prepared<E, LD>) -> [Column<LD>; LD] {
+    let mut w = [Column::<LD>::ZERO; LD];
+    for (g, &weight) in f.g.iter().zip(f.w) {
+        // Exact while normal (out of range, `residual_norm_accurate` falls back to S).
+        let weight = times_pow2(weight, f.exp);
+        let g_half: [E::Half; LD] = core::array::from_fn(|i| E::prepare(g[i]));
+        let mut gp = Column::<LD>::ZERO;
+        for i in 0..LD {
+            gp.add_times::<E>(&p.value[i], &p.half[i], g[i], g_half[i]);
+        }
+        let weight_half = E::prepare(weight);
+        for (j, column) in w.iter_mut().enumerate() {
+            let (pr, e) = E::two_prod(gp.hi[j], E::prepare(gp.hi[j]), weight, weight_half);
+            let (y_hi, y_lo) = dd::two_sum(pr, e + gp.lo[j] * weight);
+            column.add_times::<E>(g, &g_half, y_hi, E::prepare(y_hi));
+            for (lo, &gi) in column.lo.iter_mut().zip(g) {
+                *lo += gi * y_lo;
+            }
+        }
+    }
+    if f.shift != 0.0 {
+        let shift = times_pow2(f.shift, f.exp);
+        let shift_half = E::prepare(shift);
+        for (j, column) in w.iter_mut().enumerate() {
+            column.add_times::<E>(&p.value[j], &p.half[j], shift, shift_half);
+        }
+    }
+    w
 }
 
 /// R(P) = AᵀP + PA + Q − PSP evaluated in double-double arithmetic and rounded to double,
@@ -439,9 +503,28 @@ impl<const LD: usize> Column<LD> {
 /// double-double S P). As [`residual_norm`], in the form R = MᵀP + PM + Q with
 /// M = A − ½SP (exact for symmetric S, P): two double-double products, W = SP and X = PM,
 /// every product a column times a scalar, column by column, so that the lanes are
-/// independent. The exact products use a fused multiply-add where the CPU has one (detected
-/// at run time with `std`; the same bits either way), Dekker's splitting otherwise.
+/// independent. With the equation's [`Factor`], W comes from the factors: the residual of the
+/// data's own S, not of its rounding. The exact products use a fused multiply-add where the CPU
+/// has one (detected at run time with `std`; the same bits either way), Dekker's splitting
+/// otherwise.
 pub(crate) fn residual_norm_accurate<const LD: usize>(
+    eq: &Equation<'_, LD>,
+    p: MatRef<'_, LD>,
+    r: &mut MatMut<'_, LD>,
+    w_hi: &mut MatMut<'_, LD>,
+    w_lo: &mut MatMut<'_, LD>,
+) -> f64 {
+    let norm = residual_dispatch(eq, p, r, w_hi, w_lo);
+    if norm.is_finite() || eq.factor.is_none() {
+        return norm;
+    }
+    // A product of the factors left the range of double (weights far from the scale of S
+    // itself: with B = 0, S = 0 whatever 1/R is): the residual of the rounded S instead.
+    residual_dispatch(&eq.with_factor(None), p, r, w_hi, w_lo)
+}
+
+/// [`residual_dd`] with the CPU's exact products.
+fn residual_dispatch<const LD: usize>(
     eq: &Equation<'_, LD>,
     p: MatRef<'_, LD>,
     r: &mut MatMut<'_, LD>,
@@ -479,13 +562,22 @@ fn residual_dd<E: ExactProduct, const LD: usize>(
     w_lo: &mut MatMut<'_, LD>,
 ) -> f64 {
     let n = LD;
-    let (pp, sp) = (Prepared::<E, LD>::of(|i, j| p[(i, j)]), Prepared::<E, LD>::of(|i, j| eq.s[(i, j)]));
-    // W = S P in double-double: W[:, j] = Σ_k S[:, k] P_kj.
-    for j in 0..n {
-        let mut acc = Column::<LD> { hi: [0.0; LD], lo: [0.0; LD] };
-        for k in 0..n {
-            acc.add_scaled(&sp, k, &pp, j);
+    let pp = Prepared::<E, LD>::of(|i, j| p[(i, j)]);
+    // W = S P in double-double: W[:, j] = Σ_k S[:, k] P_kj, or from the factors.
+    let w = match &eq.factor {
+        Some(f) => factored_product(f, &pp),
+        None => {
+            let sp = Prepared::<E, LD>::of(|i, j| eq.s[(i, j)]);
+            core::array::from_fn(|j| {
+                let mut acc = Column::<LD>::ZERO;
+                for k in 0..n {
+                    acc.add_scaled(&sp, k, &pp, j);
+                }
+                acc
+            })
         }
+    };
+    for (j, acc) in w.iter().enumerate() {
         for i in 0..n {
             let (hi, lo) = dd::two_sum(acc.hi[i], acc.lo[i]);
             w_hi[(i, j)] = hi;
@@ -507,7 +599,7 @@ fn residual_dd<E: ExactProduct, const LD: usize>(
     let mut x_hi = [[0.0f64; LD]; LD];
     let mut x_lo = [[0.0f64; LD]; LD];
     for j in 0..n {
-        let mut acc = Column::<LD> { hi: [0.0; LD], lo: [0.0; LD] };
+        let mut acc = Column::<LD>::ZERO;
         for (k, &w) in m_lo[j].iter().enumerate() {
             acc.add_scaled(&pp, k, &pm, j);
             for (lo, x) in acc.lo.iter_mut().zip(&pp.value[k]) {
@@ -640,5 +732,95 @@ mod tests {
         // The plain evaluation's rounding swamps this residual (errors of the order of its
         // largest entry): the test needs the exact one.
         assert!(plain_worst > 0.1, "plain residual's worst relative error {plain_worst:e}");
+    }
+
+    /// S = G diag(w) Gᵀ + shift·I from G of 10 fractional bits, w and the shift powers of two:
+    /// exact in double, with the 20 fractional bits of `exact_terms`.
+    fn factored_weight(seed: &mut u64) -> ([[f64; 4]; 2], [[f64; 4]; 4]) {
+        let g: [[f64; 4]; 2] = core::array::from_fn(|_| {
+            core::array::from_fn(|_| {
+                *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((*seed >> 33) as i64 % 2048 - 1024) as f64 / 1024.0
+            })
+        });
+        let s = core::array::from_fn(|j| {
+            core::array::from_fn(|i| {
+                FACTOR_WEIGHTS[0] * g[0][i] * g[0][j]
+                    + FACTOR_WEIGHTS[1] * g[1][i] * g[1][j]
+                    + if i == j { FACTOR_SHIFT } else { 0.0 }
+            })
+        });
+        (g, s)
+    }
+    const FACTOR_WEIGHTS: [f64; 2] = [4.0, -2.0];
+    const FACTOR_SHIFT: f64 = -0.25;
+
+    #[test]
+    fn factored_residual_is_exact_at_the_rounding_level_of_q() {
+        // As the test above, W = SP from the factors of S (and 2^3 S at exp = 3, whose exact
+        // residual is the one of 2^3 S).
+        let mut seed = 11;
+        for exp in [0, 3] {
+            for _ in 0..200 {
+                let (a, p) = (dyadic(&mut seed, 1.0, false), dyadic(&mut seed, 4.0, true));
+                let (g, s0) = factored_weight(&mut seed);
+                let s = s0.map(|c| c.map(|v| v * libm::exp2(f64::from(exp))));
+                let terms = exact_terms(&a, &s, &p);
+                let q: [[f64; 4]; 4] = core::array::from_fn(|j| {
+                    core::array::from_fn(|i| -(terms[j][i] as f64) * libm::exp2(-f64::from(FRAC)))
+                });
+                let factor = Factor { g: &g, w: &FACTOR_WEIGHTS, shift: FACTOR_SHIFT, exp };
+                let eq = Equation::new(MatRef::new(&a), MatRef::new(&s), MatRef::new(&q)).with_factor(Some(factor));
+                let mut out = [[[0.0; 4]; 4]; 3];
+                let [r, hi, lo] = &mut out;
+                residual_norm_accurate(
+                    &eq,
+                    MatRef::new(&p),
+                    &mut MatMut::new(r),
+                    &mut MatMut::new(hi),
+                    &mut MatMut::new(lo),
+                );
+                for j in 0..4 {
+                    for i in 0..4 {
+                        let exact = (terms[j][i] + fixed(q[j][i])) as f64 * libm::exp2(-f64::from(FRAC));
+                        let error = (r[j][i] - exact).abs();
+                        assert!(
+                            error <= 8.0 * f64::EPSILON * exact.abs() + 1e-28,
+                            "R[{i},{j}] = {:e}, exact {exact:e}",
+                            r[j][i]
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn factors_out_of_range_give_the_residual_of_s() {
+        // Weights scaled to infinity against G = 0 (S = 0): the residual of S itself, not NaN.
+        let mut seed = 5;
+        let (a, q, p) = (dyadic(&mut seed, 1.0, false), dyadic(&mut seed, 1.0, true), dyadic(&mut seed, 1.0, true));
+        let (g, s) = ([[0.0; 4]; 2], [[0.0; 4]; 4]);
+        let eq = Equation::new(MatRef::new(&a), MatRef::new(&s), MatRef::new(&q));
+        let factor = Factor { g: &g, w: &FACTOR_WEIGHTS, shift: 0.0, exp: 2000 };
+        let mut out = [[[0.0; 4]; 4]; 6];
+        let [r, hi, lo, r_s, hi_s, lo_s] = &mut out;
+        let with_factor = residual_norm_accurate(
+            &eq.with_factor(Some(factor)),
+            MatRef::new(&p),
+            &mut MatMut::new(r),
+            &mut MatMut::new(hi),
+            &mut MatMut::new(lo),
+        );
+        let with_s = residual_norm_accurate(
+            &eq,
+            MatRef::new(&p),
+            &mut MatMut::new(r_s),
+            &mut MatMut::new(hi_s),
+            &mut MatMut::new(lo_s),
+        );
+        assert!(with_s.is_finite() && with_s > 0.0);
+        assert_eq!(with_factor.to_bits(), with_s.to_bits());
+        assert_eq!(out[0], out[3]);
     }
 }

@@ -1,9 +1,9 @@
 //! The solver engine over runtime-order column-major slices: one implementation behind the
 //! fixed-size ([`super::solve`]) and the fixed-capacity dynamic ([`super::solve_dyn`]) entries.
 
-use super::dense::{self, binary_exponent, pow2, MatMut, MatRef};
+use super::dense::{self, binary_exponent, pow2, times_pow2, MatMut, MatRef};
 use super::lyapunov::{KroneckerLu, LyapunovWork};
-use super::newton::{self, Counters, Equation, NewtonWork, ResidualWork};
+use super::newton::{self, Counters, Equation, Factor, NewtonWork, ResidualWork};
 use super::schur;
 use super::{RiccatiError, RiccatiReport, RiccatiSettings, SchurOrdering, SolvePath, Stage, Unstable};
 use crate::float::{running_max, running_min};
@@ -44,6 +44,8 @@ pub(crate) struct Inputs<'a, const NS: usize> {
     pub s: MatRef<'a, NS>,
     pub q: MatRef<'a, NS>,
     pub warm: Option<MatRef<'a, NS>>,
+    /// The exact form of S, for the refinement's residual (see [`Factor`]).
+    pub factor: Option<Factor<'a, NS>>,
 }
 
 /// Solves AᵀP + PA + Q − PSP = 0 into `p`.
@@ -69,11 +71,17 @@ pub(crate) fn solve<const NS: usize, const MS: usize>(
     }
     // (A, S, Q) → (2^ka A, 2^(ka−kb) S, 2^(ka+kb) Q) multiplies the residual by 2^(ka+kb) and
     // the solution by 2^kb, exactly: P̃ = 2^kb P solves the scaled equation, whose closed loop is
-    // 2^ka (A − SP).
+    // 2^ka (A − SP); the factored form of S takes the same power of two.
     let (a, s, q) = (pow2_scaled(inputs.a, ka), pow2_scaled(inputs.s, ka - kb), pow2_scaled(inputs.q, ka + kb));
     let warm = inputs.warm.map(|w| pow2_scaled(w, kb));
-    let inner =
-        Inputs { n, a: MatRef::new(&a), s: MatRef::new(&s), q: MatRef::new(&q), warm: warm.as_ref().map(MatRef::new) };
+    let inner = Inputs {
+        n,
+        a: MatRef::new(&a),
+        s: MatRef::new(&s),
+        q: MatRef::new(&q),
+        warm: warm.as_ref().map(MatRef::new),
+        factor: inputs.factor.map(|f| Factor { exp: f.exp + ka - kb, ..f }),
+    };
     let result = solve_in_range(&inner, p, work, settings);
     let largest = dense::max_abs(n, n, p.rb());
     dense::copy(n, n, MatRef::new(&pow2_scaled(p.rb(), -kb)), p);
@@ -148,7 +156,7 @@ fn solve_in_range<const NS: usize, const MS: usize>(
     settings: &RiccatiSettings,
 ) -> Result<RiccatiReport, RiccatiError> {
     let n = NS;
-    let eq = Equation::new(inputs.a, inputs.s, inputs.q);
+    let eq = Equation::new(inputs.a, inputs.s, inputs.q).with_factor(inputs.factor);
     let mut counters = Counters::default();
     if let Some(p0) = inputs.warm {
         if dense::all_finite(n, n, p0) {
@@ -392,14 +400,6 @@ fn accept<const NS: usize>(
     Ok(out)
 }
 
-/// x·2^k for |k| ≤ 4088, in four powers of two of one sign (a single one overflows beyond
-/// ±1023): exact while the result is a normal number, the intermediate values moving
-/// monotonically towards it.
-fn times_pow2(x: f64, k: i32) -> f64 {
-    let quarter = k / 4;
-    x * pow2(quarter) * pow2(quarter) * pow2(quarter) * pow2(k - 3 * quarter)
-}
-
 /// m·2^k entrywise (exact while the results are normal numbers).
 fn pow2_scaled<const NS: usize>(m: MatRef<'_, NS>, k: i32) -> [[f64; NS]; NS] {
     core::array::from_fn(|j| core::array::from_fn(|i| times_pow2(m[(i, j)], k)))
@@ -593,25 +593,31 @@ fn schur_method<const NS: usize, const MS: usize>(
     // The refined solution's estimated relative error (see `LOOSE_ERROR`).
     let mut error_estimate = f64::NAN;
     let residual = if refine {
-        // One Newton step on the residual evaluated in double-double (the plain one at this
-        // level is mostly rounding noise), kept when it lowers that accurate residual, which is
-        // the one reported.
-        dense::copy(n, n, p.rb(), &mut spare);
-        let before = newton::residual_accurate(eq, p.rb(), &mut nw.res, &mut nw.delta);
-        let mut after = f64::NAN;
-        if newton::step(p, &mut nw, false, counters).is_ok() {
+        // Newton steps on the residual evaluated in double-double (the plain one at this level
+        // is mostly rounding noise), each kept when it lowers that accurate residual, which is
+        // the one reported; a second one when the first's error estimate shows it has not
+        // converged (`REFINE_STEPS`).
+        let mut norm = newton::residual_accurate(eq, p.rb(), &mut nw.res, &mut nw.delta);
+        for _ in 0..REFINE_STEPS {
+            dense::copy(n, n, p.rb(), &mut spare);
+            // A failed Lyapunov solve leaves P (and the closed loop) as they were.
+            if newton::step(p, &mut nw, false, counters).is_err() {
+                break;
+            }
             let step = dense::frobenius(n, n, nw.delta.rb()) / dense::frobenius(n, n, p.rb());
-            after = newton::residual_accurate(eq, p.rb(), &mut nw.res, &mut nw.delta);
-            refined = after < before;
-            error_estimate = step * (after / before);
+            let after = newton::residual_accurate(eq, p.rb(), &mut nw.res, &mut nw.delta);
+            if !(after < norm) {
+                dense::copy(n, n, spare.rb(), p);
+                newton::closed_loop(eq, p.rb(), &mut nw.res.sp, &mut nw.res.ac);
+                break;
+            }
+            error_estimate = step * (after / norm);
+            norm = after;
+            refined = true;
+            if error_estimate <= LOOSE_ERROR {
+                break;
+            }
         }
-        let norm = if refined {
-            after
-        } else {
-            dense::copy(n, n, spare.rb(), p);
-            newton::closed_loop(eq, p.rb(), &mut nw.res.sp, &mut nw.res.ac);
-            before
-        };
         norm / newton::scale(eq, p.rb(), &mut nw.delta, &mut nw.lyap.t).max(f64::MIN_POSITIVE)
     } else {
         newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t)
@@ -682,6 +688,12 @@ const LOOSE_COUPLING: f64 = 1e-9;
 /// exoskeleton's, 5 % of the random H∞ and most of those near ρ_min are computed again.
 const LOOSE_ERROR: f64 = 1e-14;
 const LOOSE_RESIDUAL: f64 = 1e-16;
+
+/// Refinement steps at most: a second one only while the first's error estimate is above
+/// [`LOOSE_ERROR`]. From the Schur solution of a rounded S, the first step on the residual of
+/// the factored S ([`Factor`]) corrects errors of up to 5e-7 and lands ≈ κe² away: on the
+/// validation problems near ρ_min (worst 2.5e-11 after one step, 7e-14 after two).
+const REFINE_STEPS: usize = 2;
 
 /// The ordering by shifts ([`schur::deflate_unstable`]) on the Hessenberg form (h, z) of the
 /// 2n×2n Hamiltonian, the shifts estimated from its characteristic polynomial. Returns the
