@@ -270,7 +270,7 @@ pub struct RiccatiReport {
     pub max_real_closed_loop: f64,
     /// Francis QR sweeps, all stages (Hamiltonian, Lyapunov solves, Hurwitz checks).
     pub qr_sweeps: u32,
-    /// Newton steps (warm iterations, chord steps included, and the refinement step).
+    /// Newton steps (warm iterations, chord steps included, and the refinement steps).
     pub newton_steps: u32,
     pub path: SolvePath,
     /// Reciprocal 1-norm condition number of U11 (NaN on the warm path).

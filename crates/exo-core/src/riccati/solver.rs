@@ -691,8 +691,11 @@ const LOOSE_RESIDUAL: f64 = 1e-16;
 
 /// Refinement steps at most: a second one only while the first's error estimate is above
 /// [`LOOSE_ERROR`]. From the Schur solution of a rounded S, the first step on the residual of
-/// the factored S ([`Factor`]) corrects errors of up to 5e-7 and lands ≈ κe² away: on the
-/// validation problems near ρ_min (worst 2.5e-11 after one step, 7e-14 after two).
+/// the factored S ([`Factor`]) corrects errors of up to 5e-7 and lands ≈ κe² away, which on
+/// ill-conditioned equations can still be far above rounding. Newton steps per `hinf_care`
+/// on the H∞ validation problems (tests/test_riccati.py, both deflations counted): one on 533
+/// of 550 random, 273 of 281 exoskeleton, 140 of 350 near ρ_min, 100 of 150 badly scaled;
+/// the worst error against the data's exact solution is then 4.2e-13.
 const REFINE_STEPS: usize = 2;
 
 /// The ordering by shifts ([`schur::deflate_unstable`]) on the Hessenberg form (h, z) of the
