@@ -15,6 +15,7 @@
 //!   P ≻ 0 when required (nalgebra's symmetric eigenvalues);
 //! - the fixed-size entry (`solve`, `solve_warm`) and the dynamic one (`solve_dyn`) give the
 //!   same result to the bit (they run the same engine);
+//! - `solve_dyn_factored`, given the factors S was formed from, keeps the same contract;
 //! - `rho_min`: Ok ⇒ the H∞ equation is solvable at the returned ρ.
 
 use exo_core::riccati::{
@@ -230,6 +231,43 @@ fn eigenvalue_uncertainty(f: &DMatrix<f64>, rightmost_re: f64, norm: f64) -> f64
     (1e-7 * norm).max(2.0 * spread)
 }
 
+/// `solve_dyn_factored` with the factors S was formed from — [B, L] with the weights 2/r and
+/// −ρ⁻² (the H∞ weight), or B with unit weights (BBᵀ) — under the contract of [`solve`] (its
+/// refinement may land elsewhere than the rounded S's, so only the contract is compared).
+fn check_factored<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    s: &SMatrix<f64, N, N>,
+    q: &SMatrix<f64, N, N>,
+    b: &SMatrix<f64, N, 2>,
+    (hinf, r, rho, l): (bool, f64, f64, &SMatrix<f64, N, N>),
+    warm: Option<&[f64]>,
+    settings: &RiccatiSettings,
+) {
+    let mut columns = b.as_slice().to_vec();
+    let mut weights = vec![1.0; 2];
+    if hinf {
+        columns.extend_from_slice(l.as_slice());
+        weights = vec![2.0 / r; 2];
+        weights.extend([-1.0 / (rho * rho); N]);
+    }
+    let factor = riccati::WeightFactor { columns: &columns, weights: &weights, shift: 0.0 };
+    let mut p = [0.0f64; 36];
+    let result =
+        riccati::solve_dyn_factored(N, a.as_slice(), s.as_slice(), q.as_slice(), Some(&factor), warm, &mut p, settings);
+    let factor_finite = columns.iter().chain(&weights).all(|v| v.is_finite());
+    let data_finite = finite(a) && finite(s) && finite(q) && factor_finite;
+    match result {
+        Ok(report) => {
+            assert!(data_finite, "factored: Ok for non-finite data");
+            let p = SMatrix::<f64, N, N>::from_column_slice(&p[..N * N]);
+            check_solution(a, s, q, &p, &report, settings);
+        }
+        Err(RiccatiError::NonFiniteInput) => assert!(!data_finite, "factored: NonFiniteInput for finite data"),
+        Err(RiccatiError::InvalidArgument { what }) => panic!("factored: InvalidArgument ({what}) for valid input"),
+        Err(_) => assert!(data_finite, "factored: an error other than NonFiniteInput for non-finite data"),
+    }
+}
+
 /// Runs every entry on the data of order N and checks the contract.
 fn run<const N: usize>(bytes: &mut Bytes<'_>) {
     let (settings, valid) = settings(bytes.byte());
@@ -311,6 +349,9 @@ fn run<const N: usize>(bytes: &mut Bytes<'_>) {
     }
     if !valid {
         return;
+    }
+    if weight_kind != 1 {
+        check_factored(&a, &s, &q, &b, (hinf, r, rho, &l), warm_slice.as_deref(), &settings);
     }
     // The H∞ entry: same as hinf_weight + solve; r, ρ checked first.
     if hinf {
