@@ -502,7 +502,9 @@ def care(A: npt.ArrayLike, B: npt.ArrayLike, Q: npt.ArrayLike, R: npt.ArrayLike)
 
     Raises InputError (shapes, non-finite, Q or R not symmetric, R singular) or
     RiccatiError(reason in {"NoStabilizingSolution", "IllConditioned", "NoConvergence",
-    "SolutionOutOfRange"}). Data of any magnitude are solved in an exactly scaled frame.
+    "SolutionOutOfRange"}). Data of any magnitude are solved in an exactly scaled frame. For a
+    diagonal R the Newton refinement corrects the residual of S = B diag(1/R_ii) Bᵀ in factored
+    form (exact in double-double), else that of S rounded to double.
     """
 
 def hinf_care(
@@ -517,7 +519,9 @@ def hinf_care(
 ) -> npt.NDArray[np.float64]:
     """Stabilizing, positive definite P of AᵀP + PA + Q − P[(2/r)BBᵀ − ρ⁻²LLᵀ]P = 0 (L = I if None),
     shape (n, n). With warm_start (the previous sample's P): Newton's method, falling back to the
-    ordered Schur method. Raises ParameterError (r, rho), InputError, or RiccatiError with reason
+    ordered Schur method. The Newton steps correct the residual of S in factored form (exact in
+    double-double): P solves the equation of the data given, not of S rounded to double. Raises
+    ParameterError (r, rho), InputError, or RiccatiError with reason
     "NoStabilizingSolution", "NotPositiveDefinite", "IllConditioned", "NoConvergence" (the
     message gives rho_min when rho is below it) or "SolutionOutOfRange".
     """

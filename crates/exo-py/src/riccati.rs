@@ -25,7 +25,7 @@ use crate::errors::{error, riccati_error, Kind};
 /// - ``min_eig_p``, ``max_eig_p``: the extreme eigenvalues of P;
 /// - ``max_real_closed_loop``: max Re λ(A − SP);
 /// - ``iterations``: QR sweeps plus Newton steps (``qr_sweeps``, ``newton_steps`` separately);
-/// - ``path``: ``"Schur"``, ``"SchurRefined"`` (one Newton step after the Schur method),
+/// - ``path``: ``"Schur"``, ``"SchurRefined"`` (Newton steps after the Schur method),
 ///   ``"Warm"`` (Newton from ``warm_start``, accepted), ``"WarmFallbackToSchur"`` or
 ///   ``"WarmFallbackToSchurRefined"``;
 /// - ``rcond``: reciprocal 1-norm condition number of U11 (NaN on the warm path);
@@ -318,7 +318,9 @@ fn settings_with(refine: bool, balance: bool, spectra: bool) -> RiccatiSettings 
 /// The stabilizing, positive definite solution P of the H∞ Riccati equation
 /// AᵀP + PA + Q − P[(2/r) B Bᵀ − ρ⁻² L Lᵀ]P = 0 (L = I when None), float64 (n, n).
 /// With `warm_start` (typically the previous sample's P), Newton's method from it, falling back
-/// to the ordered Schur method when it is not accepted.
+/// to the ordered Schur method when it is not accepted. The Newton steps correct the residual
+/// of S in factored form, [B, L] diag(2/r, …, −ρ⁻², …) [B, L]ᵀ (exact in double-double): P
+/// solves the equation of the data given, not of S rounded to double.
 #[pyfunction]
 #[pyo3(signature = (A, B, Q, r, rho, L = None, *, warm_start = None))]
 #[allow(non_snake_case, clippy::too_many_arguments)]
@@ -425,6 +427,8 @@ fn rho_min_bracket(
 
 /// The stabilizing solution of AᵀP + PA − P B R⁻¹ Bᵀ P + Q = 0 (python-control's `care`
 /// argument order; R symmetric and invertible, possibly indefinite), float64 (n, n), n ≤ 16.
+/// For a diagonal R the refinement corrects the residual of S = B diag(1/R_ii) Bᵀ in factored
+/// form (as `hinf_care`), else that of S rounded to double.
 #[pyfunction]
 #[pyo3(signature = (A, B, Q, R))]
 #[allow(non_snake_case)]

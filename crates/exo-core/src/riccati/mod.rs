@@ -20,10 +20,13 @@
 //!   solve falls back to the swaps. With Z = [[U11, U12], [U21, U22]], P = U21 U11⁻¹, computed by
 //!   solving U11ᵀ Pᵀ = U21ᵀ with Gaussian elimination with partial pivoting, which also yields
 //!   U11⁻¹ and so the exact reciprocal 1-norm condition number of U11. P is symmetrized; then
-//!   one Newton step ([`RiccatiSettings::refine`]) on the residual evaluated in double-double
-//!   arithmetic — iterative refinement with an extra-precise residual, kept only if it lowers
-//!   that residual (with the plain residual the step would refine rounding noise, see
-//!   [`RiccatiSettings::refine_above`]). Optionally the Hamiltonian is balanced first by
+//!   Newton steps ([`RiccatiSettings::refine`]; a second one only when the first has not
+//!   converged) on the residual evaluated in double-double arithmetic — iterative refinement
+//!   with an extra-precise residual, each step kept only if it lowers that residual (with the
+//!   plain residual the step would refine rounding noise, see
+//!   [`RiccatiSettings::refine_above`]); [`solve_dyn_factored`] evaluates it with the factors
+//!   S was formed from ([`WeightFactor`]), so that P solves the data's equation, not that of S
+//!   rounded to double. Optionally the Hamiltonian is balanced first by
 //!   a symplectic diagonal scaling ([`RiccatiSettings::balance`]).
 //! - **Warm path: Newton's method** from the previous sample's P (Newton–Kleinman in correction
 //!   form, each step a Lyapunov solve by Bartels–Stewart on the real Schur form of the closed
@@ -233,13 +236,13 @@ impl std::error::Error for RiccatiError {}
 pub enum SolvePath {
     /// Ordered Schur method, no refinement (or the refinement did not lower the residual).
     Schur,
-    /// Ordered Schur method plus one Newton step.
+    /// Ordered Schur method plus Newton refinement steps.
     SchurRefined,
     /// Newton's method from the given P, accepted.
     Warm,
     /// Newton's method from the given P was rejected; the Schur method ran.
     WarmFallbackToSchur,
-    /// As `WarmFallbackToSchur`, with the Newton refinement step.
+    /// As `WarmFallbackToSchur`, with Newton refinement steps.
     WarmFallbackToSchurRefined,
 }
 
@@ -299,8 +302,9 @@ pub struct RiccatiSettings {
     /// Smallest accepted reciprocal 1-norm condition number of U11 (→ `IllConditioned`).
     /// Default 1e-13. Range [0, 1).
     pub min_rcond: f64,
-    /// One Newton step after the Schur solution, on the residual evaluated in double-double
-    /// arithmetic, kept if it lowers that accurate residual. Default `true`.
+    /// Newton steps after the Schur solution (one, and a second while the first's error
+    /// estimate is above 1e-14), on the residual evaluated in double-double arithmetic, each
+    /// kept if it lowers that accurate residual. Default `true`.
     pub refine: bool,
     /// The refinement runs only when the (double-precision) relative residual exceeds this.
     /// Default 0: always. The step must use the accurate residual: at the rounding level the
