@@ -5,16 +5,16 @@ The NumPy/SciPy reference for the H∞ equation AᵀP + PA + Q − P S P = 0,
 S = (2/r) B Bᵀ − ρ⁻² L Lᵀ, poses it as a standard CARE with B̃ = [B, L] and
 R̃ = block_diag((r/2) I, −ρ² I), since B̃ R̃⁻¹ B̃ᵀ = S.
 
-Every comparison is made only where the reference itself is trustworthy: it returned, its
-solution is stabilizing, its own relative residual is ≤ 1e-10 and (for H∞) it is positive
-definite. Wherever we return a solution its relative residual (the report's definition, below)
-must be ≤ 1e-12. The solutions must agree to 1e-9 relative (Frobenius)
-with SciPy on every class. On the ill-conditioned classes (ρ = 1.001 ρ_min, badly scaled data)
-the double-precision S = (2/r)BBᵀ − ρ⁻²I (or B R⁻¹ Bᵀ) is a rounding that alone moves P by up to
-5e-7; our refinement evaluates its residual with the factors of S (exact in double-double), SciPy's
-extended pencil never forms S, slycot does (and errs by up to 2e-5). Every disagreement above
-1e-9 is settled by a 32-digit solution (mpmath Newton iteration) of the data as given: ours must
-be within tight regression bounds of it, and a disagreement with SciPy is allowed only where that
+Every comparison is made only where the reference itself is trustworthy: it returned, its solution
+is stabilizing, its own relative residual is ≤ 1e-10 and (for H∞) it is positive definite. Wherever
+we return a solution its relative residual (the report's definition, below) must be ≤ 1e-12. The
+solutions must agree to 1e-9 relative (Frobenius) with SciPy on every class, with slycot on the
+well-conditioned ones. On the ill-conditioned classes (ρ = 1.001 ρ_min, badly scaled data) the
+double-precision S = (2/r)BBᵀ − ρ⁻²I (or B R⁻¹ Bᵀ) is a rounding that alone moves P by up to 5e-7;
+our refinement evaluates its residual with the factors of S (exact in double-double), SciPy's
+extended pencil never forms S, slycot does (and errs by up to 2e-5). Every disagreement above 1e-9
+is settled by a 32-digit solution (mpmath Newton iteration) of the data as given: ours must be
+within tight regression bounds of it, and a disagreement with SciPy is allowed only where that
 solution shows SciPy to be the one in error.
 BLAS is pinned to one thread (a multi-threaded OpenBLAS makes a 4×4 SciPy solve 10× slower on a
 small shared box). Run with ``-s`` to see the per-class summary.
