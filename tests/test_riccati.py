@@ -152,7 +152,7 @@ def exact_solution(A, Sm, Q, P0, dps=32, steps=8):
 
 
 WELL_CONDITIONED = ("lqr", "hinf", "exoskeleton")
-ILL_CONDITIONED = ("hinf_near_rho_min", "badly_conditioned_lqr", "badly_conditioned_hinf")
+ILL_CONDITIONED = ("hinf_near_rho_min", "badly_conditioned_lqr", "badly_conditioned_hinf", "badly_conditioned_lqr_full_r")
 
 
 # --- problem classes --------------------------------------------------------------------------
@@ -218,6 +218,16 @@ def build_problems():
         else:
             rho = 2.0 * exohinf.rho_min(A, B, Q, r, rtol=1e-9)
             problems.append(("badly_conditioned_hinf", "hinf", A, B, Q, r, rho))
+    # The same badly scaled LQR with a full, positive definite R (condition number ≤ 1.5).
+    for _ in range(100):
+        A0, B0, _ = random_system(rng, scale=3.0)
+        d = 10 ** rng.uniform(-2, 2, size=4)
+        A = np.diag(d) @ A0 @ np.diag(1 / d)
+        B = np.diag(d) @ B0
+        Q = np.diag(10 ** rng.uniform(-3, 5, size=4))
+        M = rng.normal(size=(2, 2))
+        R = (10 ** rng.uniform(-3, -2) / 2) * (np.eye(2) + 0.5 * (M @ M.T) / np.linalg.norm(M) ** 2)
+        problems.append(("badly_conditioned_lqr_full_r", "lqr", A, B, Q, R))
     return problems
 
 
@@ -357,8 +367,9 @@ def test_ill_conditioned_classes_against_the_32_digit_solution(results):
 def test_ill_conditioned_error_bounds(results):
     # Regression bounds on the measured worst errors against the exact solution of the data on
     # the disagreements (SciPy's in brackets): near ρ_min 4.2e-13 (4.1e-11), badly scaled LQR
-    # 2.1e-13 (7.7e-13), H∞ 4.6e-14 (4.3e-10). Before the refinement used the factors of S,
-    # the rounding of S cost 8.8e-9, 7.6e-8 and 4.6e-7.
+    # 2.1e-13 (7.7e-13), H∞ 4.6e-14 (4.3e-10), LQR with a full R 1.6e-12 (2.5e-12). Before the
+    # refinement used the factors of S, the rounding of S cost 8.8e-9, 7.6e-8 and 4.6e-7 (and
+    # 4.1e-8 on another draw of 150 full-R problems).
     for cls in ILL_CONDITIONED:
         assert 0 < results[cls]["refereed"], cls
         assert results[cls]["max_err_ours"] <= 5e-12, (cls, results[cls]["max_err_ours"])

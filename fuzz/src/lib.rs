@@ -250,7 +250,8 @@ fn check_factored<const N: usize>(
         weights = vec![2.0 / r; 2];
         weights.extend([-1.0 / (rho * rho); N]);
     }
-    let factor = riccati::WeightFactor { columns: &columns, weights: &weights, shift: 0.0 };
+    let factor =
+        riccati::WeightFactor { columns: &columns, weights: riccati::FactorWeights::Diagonal(&weights), shift: 0.0 };
     let mut p = [0.0f64; 36];
     let result =
         riccati::solve_dyn_factored(N, a.as_slice(), s.as_slice(), q.as_slice(), Some(&factor), warm, &mut p, settings);

@@ -225,9 +225,17 @@ impl Data {
                 let (b_part, l_part) = columns.reshape(n, k).split_at_mut(n * m);
                 b_part.copy_from_slice(self.b.values());
                 l_part.copy_from_slice(l);
-                riccati::WeightFactor { columns: columns.values(), weights: weights.values(), shift: 0.0 }
+                riccati::WeightFactor {
+                    columns: columns.values(),
+                    weights: riccati::FactorWeights::Diagonal(weights.values()),
+                    shift: 0.0,
+                }
             }
-            None => riccati::WeightFactor { columns: self.b.values(), weights: weights.values(), shift: -disturbance },
+            None => riccati::WeightFactor {
+                columns: self.b.values(),
+                weights: riccati::FactorWeights::Diagonal(weights.values()),
+                shift: -disturbance,
+            },
         }
     }
 
@@ -427,8 +435,7 @@ fn rho_min_bracket(
 
 /// The stabilizing solution of AᵀP + PA − P B R⁻¹ Bᵀ P + Q = 0 (python-control's `care`
 /// argument order; R symmetric and invertible, possibly indefinite), float64 (n, n), n ≤ 16.
-/// For a diagonal R the refinement corrects the residual of S = B diag(1/R_ii) Bᵀ in factored
-/// form (as `hinf_care`), else that of S rounded to double.
+/// The refinement corrects the residual of S = B R⁻¹ Bᵀ in factored form (as `hinf_care`).
 #[pyfunction]
 #[pyo3(signature = (A, B, Q, R))]
 #[allow(non_snake_case)]
@@ -457,15 +464,12 @@ fn care<'py>(
     })?;
     check_symmetric(&mut rw, "R")?;
     let mut s = ColMajor::new();
-    riccati::care_weight_dyn(n, m, d.b.values(), rw.values(), s.reshape(n, n)).map_err(|e| to_py(e, ""))?;
-    // A diagonal R (the usual weighting): S = B diag(1/R_ii) Bᵀ exactly, for the refinement.
-    let diagonal = (0..m).all(|j| (0..m).all(|i| i == j || rw.values()[i + j * m] == 0.0));
-    let mut inverse = ColMajor::new();
-    for (j, w) in inverse.reshape(m, 1).iter_mut().enumerate() {
-        *w = 1.0 / rw.values()[j + j * m];
-    }
-    let factor =
-        diagonal.then(|| riccati::WeightFactor { columns: d.b.values(), weights: inverse.values(), shift: 0.0 });
+    let mut r_inverse = ColMajor::new();
+    riccati::care_weight_dyn(n, m, d.b.values(), rw.values(), s.reshape(n, n), r_inverse.reshape(m, m))
+        .map_err(|e| to_py(e, ""))?;
+    // S = B R⁻¹ Bᵀ in factored form, for the refinement.
+    let weights = riccati::FactorWeights::Symmetric { k: m, values: r_inverse.values() };
+    let factor = riccati::WeightFactor { columns: d.b.values(), weights, shift: 0.0 };
     let mut p = ColMajor::new();
     // Only P is returned: the acceptance tests run on certificates, not on spectra.
     let settings = RiccatiSettings { spectra: false, ..RiccatiSettings::care() };
@@ -475,7 +479,7 @@ fn care<'py>(
             d.a.values(),
             s.values(),
             d.q.values(),
-            factor.as_ref(),
+            Some(&factor),
             None,
             p.reshape(n, n),
             &settings,

@@ -635,8 +635,7 @@ fn solve_dyn_in<const NS: usize, const MS: usize>(
     let mut work = solver::Workspace::<NS, MS>::new();
     let factor = match factor {
         Some(f) => {
-            let k = f.weights.len();
-            let g = f.columns.as_chunks::<NS>().0.get(..k).ok_or(SHORT_FACTOR)?;
+            let g = f.columns.as_chunks::<NS>().0.get(..f.weights.k()).ok_or(SHORT_FACTOR)?;
             Some(newton::Factor { g, w: f.weights, shift: f.shift, exp: 0 })
         }
         None => None,
@@ -659,17 +658,45 @@ fn solve_dyn_in<const NS: usize, const MS: usize>(
 const SHORT_FACTOR_WHAT: &str = "the factor of S has fewer than n*k entries for its k weights";
 const SHORT_FACTOR: RiccatiError = RiccatiError::InvalidArgument { what: SHORT_FACTOR_WHAT };
 
-/// The exact form of the weight S = G diag(w) Gᵀ + shift·I that [`solve_dyn_factored`]'s
-/// refinement evaluates its residual with: G is n×k column-major (`columns`, k = the number of
-/// `weights`). The S passed beside it must be its rounding to double (as [`hinf_weight_dyn`] and
+/// The exact form of the weight S = G W Gᵀ + shift·I that [`solve_dyn_factored`]'s refinement
+/// evaluates its residual with: G is n×k column-major (`columns`, k set by `weights`). The S
+/// passed beside it must be its rounding to double (as [`hinf_weight_dyn`] and
 /// [`care_weight_dyn`] make it): the Schur method, the certificates and the closed loop use
 /// that S, the refinement steps the factors — on ill-conditioned equations ε-sized changes of S
-/// move P by many digits, and the data's own solution is what the caller asked for.
+/// move P by many digits (rounding S destroys its rank-k structure), and the data's own
+/// solution is what the caller asked for.
 #[derive(Clone, Copy, Debug)]
 pub struct WeightFactor<'a> {
     pub columns: &'a [f64],
-    pub weights: &'a [f64],
+    pub weights: FactorWeights<'a>,
     pub shift: f64,
+}
+
+/// The W of a [`WeightFactor`].
+#[derive(Clone, Copy, Debug)]
+pub enum FactorWeights<'a> {
+    /// W = diag(w), k = w.len(): the H∞ weight's 2/r and −ρ⁻².
+    Diagonal(&'a [f64]),
+    /// W symmetric k×k, column-major, k ≤ [`MAX_DYN_INPUTS`]: R⁻¹ of a CARE.
+    Symmetric { k: usize, values: &'a [f64] },
+}
+
+impl FactorWeights<'_> {
+    /// The number of factor columns k.
+    fn k(&self) -> usize {
+        match *self {
+            Self::Diagonal(w) => w.len(),
+            Self::Symmetric { k, .. } => k,
+        }
+    }
+
+    /// The weights' entries (of a symmetric W, the first k² as far as given).
+    fn entries(&self) -> &[f64] {
+        match *self {
+            Self::Diagonal(w) => w,
+            Self::Symmetric { k, values } => values.get(..k * k).unwrap_or(values),
+        }
+    }
 }
 
 /// Dynamic-order solve: `a`, `s`, `q` (and `p_prev`, `p`) are n×n column-major slices
@@ -714,8 +741,15 @@ pub fn solve_dyn_factored(
         check_len(p0.len(), n2, "the warm start has fewer than n*n entries")?;
     }
     if let Some(f) = factor {
-        check_len(f.columns.len(), n * f.weights.len(), SHORT_FACTOR_WHAT)?;
-        if !(f.columns.iter().chain(f.weights).all(|v| v.is_finite()) && f.shift.is_finite()) {
+        let k = f.weights.k();
+        check_len(f.columns.len(), n * k, SHORT_FACTOR_WHAT)?;
+        if let FactorWeights::Symmetric { values, .. } = f.weights {
+            if k > MAX_DYN_INPUTS {
+                return Err(RiccatiError::InvalidArgument { what: "a symmetric factor weight has at most 32 columns" });
+            }
+            check_len(values.len(), k * k, "the symmetric factor weight has fewer than k*k entries")?;
+        }
+        if !(f.columns.iter().chain(f.weights.entries()).all(|v| v.is_finite()) && f.shift.is_finite()) {
             return Err(RiccatiError::NonFiniteInput);
         }
     }
@@ -793,15 +827,25 @@ pub fn hinf_weight_dyn(
 }
 
 /// S = B R⁻¹ Bᵀ for column-major B (n×m) and a symmetric invertible R (m×m, possibly
-/// indefinite), into `s` (n×n), n ≤ [`MAX_DYN_ORDER`], m ≤ [`MAX_DYN_INPUTS`]. A singular R
-/// (a zero pivot, or a reciprocal 1-norm condition number below 1e-14) is `InvalidArgument`.
-pub fn care_weight_dyn(n: usize, m: usize, b: &[f64], r: &[f64], s: &mut [f64]) -> Result<(), RiccatiError> {
+/// indefinite), into `s` (n×n), and R⁻¹ (symmetrized) into `r_inverse` (m×m: the weights of
+/// the factored S, [`FactorWeights::Symmetric`]), n ≤ [`MAX_DYN_ORDER`], m ≤
+/// [`MAX_DYN_INPUTS`]. A singular R (a zero pivot, or a reciprocal 1-norm condition number
+/// below 1e-14) is `InvalidArgument`.
+pub fn care_weight_dyn(
+    n: usize,
+    m: usize,
+    b: &[f64],
+    r: &[f64],
+    s: &mut [f64],
+    r_inverse: &mut [f64],
+) -> Result<(), RiccatiError> {
     if m == 0 || m > MAX_DYN_INPUTS || n > MAX_DYN_ORDER {
         return Err(RiccatiError::InvalidArgument { what: "B must have 1..=32 columns and at most 16 rows" });
     }
     check_len(b.len(), n * m, "B has fewer than n*m entries")?;
     check_len(r.len(), m * m, "R has fewer than m*m entries")?;
     check_len(s.len(), n * n, "S has fewer than n*n entries")?;
+    check_len(r_inverse.len(), m * m, "the inverse of R has fewer than m*m entries")?;
     if !(b[..n * m].iter().all(|v| v.is_finite()) && r[..m * m].iter().all(|v| v.is_finite())) {
         return Err(RiccatiError::NonFiniteInput);
     }
@@ -836,6 +880,11 @@ pub fn care_weight_dyn(n: usize, m: usize, b: &[f64], r: &[f64], s: &mut [f64]) 
     }
     if !(1.0 / (norm_r * norm_inv) >= 1e-14) {
         return Err(RiccatiError::InvalidArgument { what: "R is singular to working precision" });
+    }
+    for j in 0..m {
+        for i in 0..m {
+            r_inverse[i + j * m] = 0.5 * (xm[(i, n + j)] + xm[(j, n + i)]);
+        }
     }
     // xm[:, :n] = R⁻¹ Bᵀ; S = B (R⁻¹ Bᵀ), symmetrized.
     for j in 0..n {

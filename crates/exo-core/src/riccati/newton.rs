@@ -9,6 +9,7 @@
 
 use super::dense::{self, times_pow2, MatMut, MatRef};
 use super::lyapunov::{self, LyapunovWork};
+use super::{FactorWeights, MAX_DYN_INPUTS};
 
 /// The data of one Riccati equation AᵀP + PA + Q − PSP = 0, with ‖Q‖_F, and optionally the
 /// exact factored form of S that the double-double residual then uses instead of S.
@@ -31,16 +32,16 @@ impl<'a, const LD: usize> Equation<'a, LD> {
     }
 }
 
-/// S = 2^exp (G diag(w) Gᵀ + shift·I) with G's columns `g` (k of them, as many as weights `w`;
-/// `exp` the solver's exact scaling of out-of-range data, 0 otherwise): the
-/// form S is made in — (2/r)BBᵀ − ρ⁻²LLᵀ, or BR⁻¹Bᵀ for a diagonal R — of which the S in
-/// [`Equation::s`] is the rounding to double. On ill-conditioned equations that rounding alone
-/// moves P by up to 5e-7 relative (badly scaled validation problems) where the products of the
-/// factors, exact in double-double, keep the data's own solution.
+/// S = 2^exp (G W Gᵀ + shift·I) with G's columns `g` (k of them, as W's order; `exp` the
+/// solver's exact scaling of out-of-range data, 0 otherwise): the form S is made in —
+/// (2/r)BBᵀ − ρ⁻²LLᵀ, or BR⁻¹Bᵀ — of which the S in [`Equation::s`] is the rounding to double.
+/// On ill-conditioned equations that rounding alone moves P by up to 5e-7 relative (badly
+/// scaled validation problems) where the products of the factors, exact in double-double,
+/// keep the data's own solution.
 #[derive(Clone, Copy)]
 pub(crate) struct Factor<'a, const LD: usize> {
     pub g: &'a [[f64; LD]],
-    pub w: &'a [f64],
+    pub w: FactorWeights<'a>,
     pub shift: f64,
     pub exp: i32,
 }
@@ -454,6 +455,18 @@ impl<const LD: usize> Column<LD> {
         }
     }
 
+    /// acc += x b for a double-double column x and a scalar b.
+    #[inline(always)]
+    fn add_dd_times<E: ExactProduct>(&mut self, x: &Self, b: f64) {
+        let b_half = E::prepare(b);
+        for i in 0..LD {
+            let (p, e) = E::two_prod(x.hi[i], E::prepare(x.hi[i]), b, b_half);
+            let (s, f) = dd::two_sum(self.hi[i], p);
+            self.hi[i] = s;
+            self.lo[i] += f + e + x.lo[i] * b;
+        }
+    }
+
     /// acc += column k of `x` times the scalar entry (k, j) of `b`.
     #[inline(always)]
     fn add_scaled<E: ExactProduct>(&mut self, x: &Prepared<E, LD>, k: usize, b: &Prepared<E, LD>, j: usize) {
@@ -461,39 +474,68 @@ impl<const LD: usize> Column<LD> {
     }
 }
 
-/// The columns of W = S P in double-double from the factors S = G diag(w) Gᵀ + shift·I
-/// ([`Factor`]), column-times-scalar products throughout (the lanes vectorize): for each
-/// factor column g, the row y = w gᵀP = w Σ_i g_i P[:, i] (P symmetric), then
-/// W[:, j] += g y_j; finally W += shift · P.
+/// The columns of W = S P in double-double from the factors S = G W Gᵀ + shift·I
+/// ([`Factor`]), column-times-scalar products throughout (the lanes vectorize): the rows
+/// z_c = g_cᵀP = Σ_i g_ci P[:, i] (P symmetric), y_c = Σ_d W_cd z_d, then W[:, j] += g_c y_cj;
+/// finally W += shift · P. A diagonal W streams column by column; a symmetric one keeps the k
+/// rows z.
 #[inline(always)]
 fn factored_product<E: ExactProduct, const LD: usize>(f: &Factor<'_, LD>, p: &Prepared<E, LD>) -> [Column<LD>; LD] {
     let mut w = [Column::<LD>::ZERO; LD];
-    for (g, &weight) in f.g.iter().zip(f.w) {
-        // Exact while normal (out of range, `residual_norm_accurate` falls back to S).
-        let weight = times_pow2(weight, f.exp);
-        let g_half: [E::Half; LD] = core::array::from_fn(|i| E::prepare(g[i]));
-        let mut gp = Column::<LD>::ZERO;
-        for i in 0..LD {
-            gp.add_times::<E>(&p.value[i], &p.half[i], g[i], g_half[i]);
+    // z_c = g_cᵀ P as a row (lanes over j).
+    let row = |g: &[f64; LD]| {
+        let mut z = Column::<LD>::ZERO;
+        for (i, &gi) in g.iter().enumerate() {
+            z.add_times::<E>(&p.value[i], &p.half[i], gi, E::prepare(gi));
         }
-        let weight_half = E::prepare(weight);
-        for (j, column) in w.iter_mut().enumerate() {
-            let (pr, e) = E::two_prod(gp.hi[j], E::prepare(gp.hi[j]), weight, weight_half);
-            let (y_hi, y_lo) = dd::two_sum(pr, e + gp.lo[j] * weight);
-            column.add_times::<E>(g, &g_half, y_hi, E::prepare(y_hi));
-            for (lo, &gi) in column.lo.iter_mut().zip(g) {
-                *lo += gi * y_lo;
+        z
+    };
+    // Exact while normal (out of range, `residual_norm_accurate` falls back to S).
+    let scaled = |v: f64| times_pow2(v, f.exp);
+    match f.w {
+        FactorWeights::Diagonal(weights) => {
+            for (g, &weight) in f.g.iter().zip(weights) {
+                let mut y = Column::<LD>::ZERO;
+                y.add_dd_times::<E>(&row(g), scaled(weight));
+                add_outer::<E, LD>(&mut w, g, &y);
+            }
+        }
+        FactorWeights::Symmetric { k, values } => {
+            // (k ≤ MAX_DYN_INPUTS and k² weights: checked by `solve_dyn_factored`.)
+            let mut z = [Column::<LD>::ZERO; MAX_DYN_INPUTS];
+            for (z, g) in z.iter_mut().zip(f.g.iter().take(k)) {
+                *z = row(g);
+            }
+            for (c, g) in f.g.iter().take(k).enumerate() {
+                let mut y = Column::<LD>::ZERO;
+                for (d, z) in z.iter().take(k).enumerate() {
+                    y.add_dd_times::<E>(z, scaled(values.get(c + d * k).copied().unwrap_or(f64::NAN)));
+                }
+                add_outer::<E, LD>(&mut w, g, &y);
             }
         }
     }
     if f.shift != 0.0 {
-        let shift = times_pow2(f.shift, f.exp);
+        let shift = scaled(f.shift);
         let shift_half = E::prepare(shift);
         for (j, column) in w.iter_mut().enumerate() {
             column.add_times::<E>(&p.value[j], &p.half[j], shift, shift_half);
         }
     }
     w
+}
+
+/// W[:, j] += g y_j for every j (y a double-double row).
+#[inline(always)]
+fn add_outer<E: ExactProduct, const LD: usize>(w: &mut [Column<LD>; LD], g: &[f64; LD], y: &Column<LD>) {
+    let g_half: [E::Half; LD] = core::array::from_fn(|i| E::prepare(g[i]));
+    for (j, column) in w.iter_mut().enumerate() {
+        let (y_hi, y_lo) = dd::two_sum(y.hi[j], y.lo[j]);
+        column.add_times::<E>(g, &g_half, y_hi, E::prepare(y_hi));
+        for (lo, &gi) in column.lo.iter_mut().zip(g) {
+            *lo += gi * y_lo;
+        }
+    }
 }
 
 /// R(P) = AᵀP + PA + Q − PSP evaluated in double-double arithmetic and rounded to double,
@@ -734,9 +776,9 @@ mod tests {
         assert!(plain_worst > 0.1, "plain residual's worst relative error {plain_worst:e}");
     }
 
-    /// S = G diag(w) Gᵀ + shift·I from G of 10 fractional bits, w and the shift powers of two:
-    /// exact in double, with the 20 fractional bits of `exact_terms`.
-    fn factored_weight(seed: &mut u64) -> ([[f64; 4]; 2], [[f64; 4]; 4]) {
+    /// S = G W Gᵀ + shift·I from G of 10 fractional bits, W (column-major 2×2) of integers and
+    /// the shift a power of two: exact in double, with the 20 fractional bits of `exact_terms`.
+    fn factored_weight(seed: &mut u64, w: &[f64; 4]) -> ([[f64; 4]; 2], [[f64; 4]; 4]) {
         let g: [[f64; 4]; 2] = core::array::from_fn(|_| {
             core::array::from_fn(|_| {
                 *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
@@ -745,50 +787,62 @@ mod tests {
         });
         let s = core::array::from_fn(|j| {
             core::array::from_fn(|i| {
-                FACTOR_WEIGHTS[0] * g[0][i] * g[0][j]
-                    + FACTOR_WEIGHTS[1] * g[1][i] * g[1][j]
-                    + if i == j { FACTOR_SHIFT } else { 0.0 }
+                let mut v = if i == j { FACTOR_SHIFT } else { 0.0 };
+                for c in 0..2 {
+                    for d in 0..2 {
+                        v += g[c][i] * w[c + 2 * d] * g[d][j];
+                    }
+                }
+                v
             })
         });
         (g, s)
     }
     const FACTOR_WEIGHTS: [f64; 2] = [4.0, -2.0];
+    /// Symmetric and indefinite (eigenvalues 3 ± √13).
+    const FACTOR_SYMMETRIC: [f64; 4] = [4.0, -3.0, -3.0, 2.0];
     const FACTOR_SHIFT: f64 = -0.25;
 
     #[test]
     fn factored_residual_is_exact_at_the_rounding_level_of_q() {
-        // As the test above, W = SP from the factors of S (and 2^3 S at exp = 3, whose exact
-        // residual is the one of 2^3 S).
+        // As the test above, W = SP from the factors of S, diagonal and symmetric W (and 2^3 S
+        // at exp = 3, whose exact residual is the one of 2^3 S).
         let mut seed = 11;
-        for exp in [0, 3] {
-            for _ in 0..200 {
-                let (a, p) = (dyadic(&mut seed, 1.0, false), dyadic(&mut seed, 4.0, true));
-                let (g, s0) = factored_weight(&mut seed);
-                let s = s0.map(|c| c.map(|v| v * libm::exp2(f64::from(exp))));
-                let terms = exact_terms(&a, &s, &p);
-                let q: [[f64; 4]; 4] = core::array::from_fn(|j| {
-                    core::array::from_fn(|i| -(terms[j][i] as f64) * libm::exp2(-f64::from(FRAC)))
-                });
-                let factor = Factor { g: &g, w: &FACTOR_WEIGHTS, shift: FACTOR_SHIFT, exp };
-                let eq = Equation::new(MatRef::new(&a), MatRef::new(&s), MatRef::new(&q)).with_factor(Some(factor));
-                let mut out = [[[0.0; 4]; 4]; 3];
-                let [r, hi, lo] = &mut out;
-                residual_norm_accurate(
-                    &eq,
-                    MatRef::new(&p),
-                    &mut MatMut::new(r),
-                    &mut MatMut::new(hi),
-                    &mut MatMut::new(lo),
-                );
-                for j in 0..4 {
-                    for i in 0..4 {
-                        let exact = (terms[j][i] + fixed(q[j][i])) as f64 * libm::exp2(-f64::from(FRAC));
-                        let error = (r[j][i] - exact).abs();
-                        assert!(
-                            error <= 8.0 * f64::EPSILON * exact.abs() + 1e-28,
-                            "R[{i},{j}] = {:e}, exact {exact:e}",
-                            r[j][i]
-                        );
+        let diagonal = [FACTOR_WEIGHTS[0], 0.0, 0.0, FACTOR_WEIGHTS[1]];
+        for (weights, w) in [
+            (FactorWeights::Diagonal(&FACTOR_WEIGHTS), diagonal),
+            (FactorWeights::Symmetric { k: 2, values: &FACTOR_SYMMETRIC }, FACTOR_SYMMETRIC),
+        ] {
+            for exp in [0, 3] {
+                for _ in 0..200 {
+                    let (a, p) = (dyadic(&mut seed, 1.0, false), dyadic(&mut seed, 4.0, true));
+                    let (g, s0) = factored_weight(&mut seed, &w);
+                    let s = s0.map(|c| c.map(|v| v * libm::exp2(f64::from(exp))));
+                    let terms = exact_terms(&a, &s, &p);
+                    let q: [[f64; 4]; 4] = core::array::from_fn(|j| {
+                        core::array::from_fn(|i| -(terms[j][i] as f64) * libm::exp2(-f64::from(FRAC)))
+                    });
+                    let factor = Factor { g: &g, w: weights, shift: FACTOR_SHIFT, exp };
+                    let eq = Equation::new(MatRef::new(&a), MatRef::new(&s), MatRef::new(&q)).with_factor(Some(factor));
+                    let mut out = [[[0.0; 4]; 4]; 3];
+                    let [r, hi, lo] = &mut out;
+                    residual_norm_accurate(
+                        &eq,
+                        MatRef::new(&p),
+                        &mut MatMut::new(r),
+                        &mut MatMut::new(hi),
+                        &mut MatMut::new(lo),
+                    );
+                    for j in 0..4 {
+                        for i in 0..4 {
+                            let exact = (terms[j][i] + fixed(q[j][i])) as f64 * libm::exp2(-f64::from(FRAC));
+                            let error = (r[j][i] - exact).abs();
+                            assert!(
+                                error <= 8.0 * f64::EPSILON * exact.abs() + 1e-28,
+                                "R[{i},{j}] = {:e}, exact {exact:e}",
+                                r[j][i]
+                            );
+                        }
                     }
                 }
             }
@@ -802,7 +856,7 @@ mod tests {
         let (a, q, p) = (dyadic(&mut seed, 1.0, false), dyadic(&mut seed, 1.0, true), dyadic(&mut seed, 1.0, true));
         let (g, s) = ([[0.0; 4]; 2], [[0.0; 4]; 4]);
         let eq = Equation::new(MatRef::new(&a), MatRef::new(&s), MatRef::new(&q));
-        let factor = Factor { g: &g, w: &FACTOR_WEIGHTS, shift: 0.0, exp: 2000 };
+        let factor = Factor { g: &g, w: FactorWeights::Diagonal(&FACTOR_WEIGHTS), shift: 0.0, exp: 2000 };
         let mut out = [[[0.0; 4]; 4]; 6];
         let [r, hi, lo, r_s, hi_s, lo_s] = &mut out;
         let with_factor = residual_norm_accurate(
