@@ -849,10 +849,30 @@ pub fn care_weight_dyn(
     if !(b[..n * m].iter().all(|v| v.is_finite()) && r[..m * m].iter().all(|v| v.is_finite())) {
         return Err(RiccatiError::NonFiniteInput);
     }
-    const CAP: usize = MAX_DYN_INPUTS;
+    // Storage for the usual few inputs, or for the most: zeroing the largest (20 KB) cost more
+    // than the rest of a 4×4 weight.
+    if m <= FEW_INPUTS {
+        care_weight_in::<FEW_INPUTS, { MAX_DYN_ORDER + FEW_INPUTS }>(n, m, b, r, s, r_inverse)
+    } else {
+        care_weight_in::<MAX_DYN_INPUTS, { MAX_DYN_ORDER + MAX_DYN_INPUTS }>(n, m, b, r, s, r_inverse)
+    }
+}
+
+/// Inputs up to which [`care_weight_dyn`] works in small storage.
+const FEW_INPUTS: usize = 4;
+
+/// [`care_weight_dyn`] for validated data, m ≤ CAP, n + m ≤ COLS.
+fn care_weight_in<const CAP: usize, const COLS: usize>(
+    n: usize,
+    m: usize,
+    b: &[f64],
+    r: &[f64],
+    s: &mut [f64],
+    r_inverse: &mut [f64],
+) -> Result<(), RiccatiError> {
     let mut lu = [[0.0f64; CAP]; CAP];
     // R⁻¹ [Bᵀ, I]: m rows, n + m columns.
-    let mut x = [[0.0f64; CAP]; MAX_DYN_ORDER + CAP];
+    let mut x = [[0.0f64; CAP]; COLS];
     for j in 0..m {
         for i in 0..m {
             lu[j][i] = r[i + j * m];
