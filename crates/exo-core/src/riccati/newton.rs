@@ -482,21 +482,13 @@ impl<const LD: usize> Column<LD> {
 #[inline(always)]
 fn factored_product<E: ExactProduct, const LD: usize>(f: &Factor<'_, LD>, p: &Prepared<E, LD>) -> [Column<LD>; LD] {
     let mut w = [Column::<LD>::ZERO; LD];
-    // z_c = g_cᵀ P as a row (lanes over j).
-    let row = |g: &[f64; LD]| {
-        let mut z = Column::<LD>::ZERO;
-        for (i, &gi) in g.iter().enumerate() {
-            z.add_times::<E>(&p.value[i], &p.half[i], gi, E::prepare(gi));
-        }
-        z
-    };
     // Exact while normal (out of range, `residual_norm_accurate` falls back to S).
     let scaled = |v: f64| times_pow2(v, f.exp);
     match f.w {
         FactorWeights::Diagonal(weights) => {
             for (g, &weight) in f.g.iter().zip(weights) {
                 let mut y = Column::<LD>::ZERO;
-                y.add_dd_times::<E>(&row(g), scaled(weight));
+                y.add_dd_times::<E>(&row_times(g, p), scaled(weight));
                 add_outer::<E, LD>(&mut w, g, &y);
             }
         }
@@ -504,7 +496,7 @@ fn factored_product<E: ExactProduct, const LD: usize>(f: &Factor<'_, LD>, p: &Pr
             // (k ≤ MAX_DYN_INPUTS and k² weights: checked by `solve_dyn_factored`.)
             let mut z = [Column::<LD>::ZERO; MAX_DYN_INPUTS];
             for (z, g) in z.iter_mut().zip(f.g.iter().take(k)) {
-                *z = row(g);
+                *z = row_times(g, p);
             }
             for (c, g) in f.g.iter().take(k).enumerate() {
                 let mut y = Column::<LD>::ZERO;
@@ -523,6 +515,16 @@ fn factored_product<E: ExactProduct, const LD: usize>(f: &Factor<'_, LD>, p: &Pr
         }
     }
     w
+}
+
+/// The row gᵀP = Σ_i g_i P[:, i] in double-double (P symmetric; lanes over its columns).
+#[inline(always)]
+fn row_times<E: ExactProduct, const LD: usize>(g: &[f64; LD], p: &Prepared<E, LD>) -> Column<LD> {
+    let mut z = Column::<LD>::ZERO;
+    for (i, &gi) in g.iter().enumerate() {
+        z.add_times::<E>(&p.value[i], &p.half[i], gi, E::prepare(gi));
+    }
+    z
 }
 
 /// W[:, j] += g y_j for every j (y a double-double row).
