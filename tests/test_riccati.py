@@ -168,6 +168,15 @@ def random_system(rng, n=4, m=2, scale=10.0):
     return A, B, Q
 
 
+def badly_scaled_system(rng):
+    """A random system under a diagonal similarity of spread 10^±2 (strongly non-normal, badly
+    scaled A and B), Q with entries from 1e-3 to 1e5."""
+    A0, B0, _ = random_system(rng, scale=3.0)
+    d = 10 ** rng.uniform(-2, 2, size=4)
+    Q = np.diag(10 ** rng.uniform(-3, 5, size=4))
+    return np.diag(d) @ A0 @ np.diag(1 / d), np.diag(d) @ B0, Q
+
+
 def exo_system(rng):
     x = np.array([rng.uniform(-1, 1), rng.uniform(-3, 3), rng.uniform(0, 1.5), rng.uniform(-3, 3)])
     u = rng.uniform(-20, 20, size=2)
@@ -204,14 +213,9 @@ def build_problems():
         r = 10 ** rng.uniform(-3, -2)
         rho = rng.uniform(1.2, 20.0)
         problems.append(("exoskeleton", "hinf", A, B, Q, r, rho))
-    # Badly conditioned: a diagonal similarity of spread 10^±2 (strongly non-normal, badly
-    # scaled A and B), Q with entries from 1e-3 to 1e5; LQR and H∞ at 2 ρ_min.
+    # Badly conditioned (`badly_scaled_system`): LQR and H∞ at 2 ρ_min.
     for i in range(300):
-        A0, B0, _ = random_system(rng, scale=3.0)
-        d = 10 ** rng.uniform(-2, 2, size=4)
-        A = np.diag(d) @ A0 @ np.diag(1 / d)
-        B = np.diag(d) @ B0
-        Q = np.diag(10 ** rng.uniform(-3, 5, size=4))
+        A, B, Q = badly_scaled_system(rng)
         r = 10 ** rng.uniform(-3, -2)
         if i % 2 == 0:
             problems.append(("badly_conditioned_lqr", "lqr", A, B, Q, (r / 2) * np.eye(2)))
@@ -220,11 +224,7 @@ def build_problems():
             problems.append(("badly_conditioned_hinf", "hinf", A, B, Q, r, rho))
     # The same badly scaled LQR with a full, positive definite R (condition number ≤ 1.5).
     for _ in range(100):
-        A0, B0, _ = random_system(rng, scale=3.0)
-        d = 10 ** rng.uniform(-2, 2, size=4)
-        A = np.diag(d) @ A0 @ np.diag(1 / d)
-        B = np.diag(d) @ B0
-        Q = np.diag(10 ** rng.uniform(-3, 5, size=4))
+        A, B, Q = badly_scaled_system(rng)
         M = rng.normal(size=(2, 2))
         R = (10 ** rng.uniform(-3, -2) / 2) * (np.eye(2) + 0.5 * (M @ M.T) / np.linalg.norm(M) ** 2)
         problems.append(("badly_conditioned_lqr_full_r", "lqr", A, B, Q, R))
