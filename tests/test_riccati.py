@@ -9,10 +9,11 @@ Every comparison is made only where the reference itself is trustworthy: it retu
 is stabilizing, its own relative residual is ≤ 1e-10 and (for H∞) it is positive definite. Wherever
 we return a solution its relative residual (the report's definition, below) must be ≤ 1e-12. The
 solutions must agree to 1e-9 relative (Frobenius) with SciPy on every class, with slycot on the
-well-conditioned ones. On the ill-conditioned classes (ρ = 1.001 ρ_min, badly scaled data) the
-double-precision S = (2/r)BBᵀ − ρ⁻²I (or B R⁻¹ Bᵀ) is a rounding that alone moves P by up to 5e-7;
-our refinement evaluates its residual with the factors of S (exact in double-double), SciPy's
-extended pencil never forms S, slycot does (and errs by up to 2e-5). Every disagreement above 1e-9
+well-conditioned ones. On the ill-conditioned classes (ρ = 1.001 ρ_min, badly scaled data, an R
+of condition number up to 1e10) the double-precision S = (2/r)BBᵀ − ρ⁻²I (or B R⁻¹ Bᵀ) is a
+rounding that alone moves P by up to 5e-7 (1e-2 with that R); our refinement evaluates its
+residual with the factors of S (exact in double-double, R⁻¹ to double-double), SciPy's extended
+pencil never forms S, slycot does (and errs by up to 1e-2). Every disagreement above 1e-9
 is settled by a 32-digit solution (mpmath Newton iteration) of the data as given: ours must be
 within tight regression bounds of it, and a disagreement with SciPy is allowed only where that
 solution shows SciPy to be the one in error.
@@ -152,7 +153,13 @@ def exact_solution(A, Sm, Q, P0, dps=32, steps=8):
 
 
 WELL_CONDITIONED = ("lqr", "hinf", "exoskeleton")
-ILL_CONDITIONED = ("hinf_near_rho_min", "badly_conditioned_lqr", "badly_conditioned_hinf", "badly_conditioned_lqr_full_r")
+ILL_CONDITIONED = (
+    "hinf_near_rho_min",
+    "badly_conditioned_lqr",
+    "badly_conditioned_hinf",
+    "badly_conditioned_lqr_full_r",
+    "lqr_ill_conditioned_r",
+)
 
 
 # --- problem classes --------------------------------------------------------------------------
@@ -228,6 +235,13 @@ def build_problems():
         M = rng.normal(size=(2, 2))
         R = (10 ** rng.uniform(-3, -2) / 2) * (np.eye(2) + 0.5 * (M @ M.T) / np.linalg.norm(M) ** 2)
         problems.append(("badly_conditioned_lqr_full_r", "lqr", A, B, Q, R))
+    # LQR with a full R of condition number 1e4 … 1e10 (a rotated diagonal): R⁻¹ rounded to
+    # double is κ(R)ε off, and so is a weight B R⁻¹ Bᵀ made of it.
+    for i in range(100):
+        A, B, Q = random_system(rng, scale=[1.0, 10.0][i % 2])
+        U, _ = np.linalg.qr(rng.normal(size=(2, 2)))
+        R = (10 ** rng.uniform(-3, -2) / 2) * (U @ np.diag([1.0, 10 ** -rng.uniform(4, 10)]) @ U.T)
+        problems.append(("lqr_ill_conditioned_r", "lqr", A, B, Q, 0.5 * (R + R.T)))
     return problems
 
 
@@ -244,7 +258,8 @@ def results(problems):
         cls, kind, A, B, Q = prob[:5]
         if kind == "lqr":
             R = prob[5]
-            S = B @ np.linalg.solve(R, B.T)
+            # S rounded from its 32-digit value (np.linalg.solve would be κ(R)ε off).
+            S = np.array(exact_weight(B, R=R).tolist(), dtype=float)
             ours = call(exohinf.care, A, B, Q, R)
             ref = call(sl.solve_continuous_are, A, B, Q, R)
             need_pd = False
@@ -349,8 +364,8 @@ def test_agreement_with_scipy_and_slycot_on_well_conditioned_classes(results):
 def test_agreement_with_scipy_on_ill_conditioned_classes(results):
     # 1e-9 with SciPy where it succeeds, save where the 32-digit solution shows SciPy to be
     # more than 100× further from it than we are (none on this problem set: the literal maxima
-    # are 2.3e-11 near ρ_min, 7.7e-13 badly scaled LQR, 4.3e-10 badly scaled H∞ — SciPy's own
-    # errors; they depend on its BLAS kernels, ours do not).
+    # are 6.2e-11 near ρ_min, 7.7e-13 badly scaled LQR, 4.3e-10 badly scaled H∞, 9.9e-11 with an
+    # ill-conditioned R — SciPy's own errors; they depend on its BLAS kernels, ours do not).
     for cls in ILL_CONDITIONED:
         st = results[cls]
         assert st["over_agree_scipy"] == st["scipy_in_error"], (cls, st["max_rel_scipy"], st["examples"][:2])
@@ -365,11 +380,13 @@ def test_ill_conditioned_classes_against_the_32_digit_solution(results):
 
 
 def test_ill_conditioned_error_bounds(results):
-    # Regression bounds on the measured worst errors against the exact solution of the data on
-    # the disagreements (SciPy's in brackets): near ρ_min 4.2e-13 (4.1e-11), badly scaled LQR
-    # 2.1e-13 (7.7e-13), H∞ 4.6e-14 (4.3e-10), LQR with a full R 1.6e-12 (2.5e-12). Before the
-    # refinement used the factors of S, the rounding of S cost 8.8e-9, 7.6e-8 and 4.6e-7 (and
-    # 4.1e-8 on another draw of 150 full-R problems).
+    # Regression bounds on our worst error against the exact solution of the data on the
+    # disagreements. Measured (SciPy's in brackets): near ρ_min 3.2e-13 (6.2e-11), badly scaled
+    # LQR 2.8e-13 (7.7e-13), H∞ 1.9e-14 (4.3e-10), LQR with a full R 5.4e-13 (2.5e-12), with an
+    # ill-conditioned R 1.3e-13 (1.0e-10). Before the refinement used the factors of S, the
+    # rounding of S cost 8.8e-9, 7.6e-8 and 4.6e-7 (and 4.1e-8 on another draw of 150 full-R
+    # problems); before R⁻¹ was refined to double-double and the refinement's steps took their
+    # operator from the double-double S P, κ(R) = 1e10 cost 2.7e-7.
     for cls in ILL_CONDITIONED:
         assert 0 < results[cls]["refereed"], cls
         assert results[cls]["max_err_ours"] <= 5e-12, (cls, results[cls]["max_err_ours"])
@@ -379,9 +396,10 @@ def test_ill_conditioned_error_bounds(results):
 
 
 # Largest relative difference between the two orderings of the Schur form, per class of the
-# H∞ validation problems (measured: 8.5e-14 random H∞, 9.3e-15 exoskeleton, 4.6e-12 at
-# 1.001 ρ_min, 3.7e-13 on badly scaled data: the refinement on the factors of S takes both to
-# the data's solution).
+# H∞ validation problems (measured: 2.8e-15 random H∞, 9.3e-15 exoskeleton, 1.4e-11 at
+# 1.001 ρ_min, 1.0e-13 on badly scaled data: the refinement on the factors of S takes both to
+# the data's solution; near ρ_min the swaps' refinement stops after one step on two problems,
+# 1.4e-11 and 6.3e-12 from it, where the shifts' ends within 2e-14).
 ORDERINGS_AGREE = {"hinf": 1e-12, "exoskeleton": 1e-12, "hinf_near_rho_min": 5e-11, "badly_conditioned_hinf": 5e-12}
 
 

@@ -464,11 +464,19 @@ fn care<'py>(
     })?;
     check_symmetric(&mut rw, "R")?;
     let mut s = ColMajor::new();
-    let mut r_inverse = ColMajor::new();
-    riccati::care_weight_dyn(n, m, d.b.values(), rw.values(), s.reshape(n, n), r_inverse.reshape(m, m))
-        .map_err(|e| to_py(e, ""))?;
-    // S = B R⁻¹ Bᵀ in factored form, for the refinement.
-    let weights = riccati::FactorWeights::Symmetric { k: m, values: r_inverse.values() };
+    let (mut r_inverse, mut r_inverse_low) = (ColMajor::new(), ColMajor::new());
+    riccati::care_weight_dyn(
+        n,
+        m,
+        d.b.values(),
+        rw.values(),
+        s.reshape(n, n),
+        r_inverse.reshape(m, m),
+        r_inverse_low.reshape(m, m),
+    )
+    .map_err(|e| to_py(e, ""))?;
+    // S = B R⁻¹ Bᵀ in factored form, R⁻¹ to double-double, for the refinement.
+    let weights = riccati::FactorWeights::Symmetric { k: m, values: r_inverse.values(), low: r_inverse_low.values() };
     let factor = riccati::WeightFactor { columns: d.b.values(), weights, shift: 0.0 };
     let mut p = ColMajor::new();
     // Only P is returned: the acceptance tests run on certificates, not on spectra.

@@ -677,8 +677,10 @@ pub struct WeightFactor<'a> {
 pub enum FactorWeights<'a> {
     /// W = diag(w), k = w.len(): the H∞ weight's 2/r and −ρ⁻².
     Diagonal(&'a [f64]),
-    /// W symmetric k×k, column-major, k ≤ [`MAX_DYN_INPUTS`]: R⁻¹ of a CARE.
-    Symmetric { k: usize, values: &'a [f64] },
+    /// W = `values` + `low`, symmetric k×k, column-major, k ≤ [`MAX_DYN_INPUTS`]: R⁻¹ of a
+    /// CARE to double-double accuracy ([`care_weight_dyn`]); `low`, the tails below the
+    /// rounding of `values`, may be empty (W = `values`).
+    Symmetric { k: usize, values: &'a [f64], low: &'a [f64] },
 }
 
 impl FactorWeights<'_> {
@@ -690,12 +692,15 @@ impl FactorWeights<'_> {
         }
     }
 
-    /// The weights' entries (of a symmetric W, the first k² as far as given).
-    fn entries(&self) -> &[f64] {
-        match *self {
-            Self::Diagonal(w) => w,
-            Self::Symmetric { k, values } => values.get(..k * k).unwrap_or(values),
-        }
+    /// The weights' entries (of a symmetric W, the first k² values and tails as far as given).
+    fn entries(&self) -> impl Iterator<Item = &f64> {
+        let (values, low): (&[f64], &[f64]) = match *self {
+            Self::Diagonal(w) => (w, &[]),
+            Self::Symmetric { k, values, low } => {
+                (values.get(..k * k).unwrap_or(values), low.get(..k * k).unwrap_or(low))
+            }
+        };
+        values.iter().chain(low)
     }
 }
 
@@ -743,11 +748,14 @@ pub fn solve_dyn_factored(
     if let Some(f) = factor {
         let k = f.weights.k();
         check_len(f.columns.len(), n * k, SHORT_FACTOR_WHAT)?;
-        if let FactorWeights::Symmetric { values, .. } = f.weights {
+        if let FactorWeights::Symmetric { values, low, .. } = f.weights {
             if k > MAX_DYN_INPUTS {
                 return Err(RiccatiError::InvalidArgument { what: "a symmetric factor weight has at most 32 columns" });
             }
             check_len(values.len(), k * k, "the symmetric factor weight has fewer than k*k entries")?;
+            if !low.is_empty() {
+                check_len(low.len(), k * k, "the symmetric factor weight's tails are fewer than k*k")?;
+            }
         }
         if !(f.columns.iter().chain(f.weights.entries()).all(|v| v.is_finite()) && f.shift.is_finite()) {
             return Err(RiccatiError::NonFiniteInput);
@@ -827,10 +835,12 @@ pub fn hinf_weight_dyn(
 }
 
 /// S = B R⁻¹ Bᵀ for column-major B (n×m) and a symmetric invertible R (m×m, possibly
-/// indefinite), into `s` (n×n), and R⁻¹ (symmetrized) into `r_inverse` (m×m: the weights of
-/// the factored S, [`FactorWeights::Symmetric`]), n ≤ [`MAX_DYN_ORDER`], m ≤
-/// [`MAX_DYN_INPUTS`]. A singular R (a zero pivot, or a reciprocal 1-norm condition number
-/// below 1e-14) is `InvalidArgument`.
+/// indefinite), into `s` (n×n), and R⁻¹ to double-double accuracy, the rounded values into
+/// `r_inverse` and their tails into `r_inverse_low` (m×m each, symmetric: the weights of the
+/// factored S, [`FactorWeights::Symmetric`]), n ≤ [`MAX_DYN_ORDER`], m ≤ [`MAX_DYN_INPUTS`].
+/// S is formed from the rounded R⁻¹, so that it is the rounding of B R⁻¹ Bᵀ even for a badly
+/// conditioned R (Gaussian elimination alone leaves R⁻¹ ≈ κ(R)ε off). A singular R (a zero
+/// pivot, or a reciprocal 1-norm condition number below 1e-14) is `InvalidArgument`.
 pub fn care_weight_dyn(
     n: usize,
     m: usize,
@@ -838,6 +848,7 @@ pub fn care_weight_dyn(
     r: &[f64],
     s: &mut [f64],
     r_inverse: &mut [f64],
+    r_inverse_low: &mut [f64],
 ) -> Result<(), RiccatiError> {
     if m == 0 || m > MAX_DYN_INPUTS || n > MAX_DYN_ORDER {
         return Err(RiccatiError::InvalidArgument { what: "B must have 1..=32 columns and at most 16 rows" });
@@ -846,72 +857,72 @@ pub fn care_weight_dyn(
     check_len(r.len(), m * m, "R has fewer than m*m entries")?;
     check_len(s.len(), n * n, "S has fewer than n*n entries")?;
     check_len(r_inverse.len(), m * m, "the inverse of R has fewer than m*m entries")?;
+    check_len(r_inverse_low.len(), m * m, "the tails of the inverse of R have fewer than m*m entries")?;
     if !(b[..n * m].iter().all(|v| v.is_finite()) && r[..m * m].iter().all(|v| v.is_finite())) {
         return Err(RiccatiError::NonFiniteInput);
     }
     // Storage for the usual few inputs, or for the most: zeroing the largest (20 KB) cost more
     // than the rest of a 4×4 weight.
+    let out = (s, r_inverse, r_inverse_low);
     if m <= FEW_INPUTS {
-        care_weight_in::<FEW_INPUTS, { MAX_DYN_ORDER + FEW_INPUTS }>(n, m, b, r, s, r_inverse)
+        care_weight_in::<FEW_INPUTS>(n, m, b, r, out)
     } else {
-        care_weight_in::<MAX_DYN_INPUTS, { MAX_DYN_ORDER + MAX_DYN_INPUTS }>(n, m, b, r, s, r_inverse)
+        care_weight_in::<MAX_DYN_INPUTS>(n, m, b, r, out)
     }
 }
 
 /// Inputs up to which [`care_weight_dyn`] works in small storage.
 const FEW_INPUTS: usize = 4;
 
-/// [`care_weight_dyn`] for validated data, m ≤ CAP, n + m ≤ COLS.
-fn care_weight_in<const CAP: usize, const COLS: usize>(
+/// [`care_weight_dyn`] for validated data, m ≤ CAP; `out` = (S, R⁻¹, its tails).
+fn care_weight_in<const CAP: usize>(
     n: usize,
     m: usize,
     b: &[f64],
     r: &[f64],
-    s: &mut [f64],
-    r_inverse: &mut [f64],
+    (s, r_inverse, r_inverse_low): (&mut [f64], &mut [f64], &mut [f64]),
 ) -> Result<(), RiccatiError> {
     let mut lu = [[0.0f64; CAP]; CAP];
-    // R⁻¹ [Bᵀ, I]: m rows, n + m columns.
-    let mut x = [[0.0f64; CAP]; COLS];
+    let mut x = [[0.0f64; CAP]; CAP];
     for j in 0..m {
         for i in 0..m {
             lu[j][i] = r[i + j * m];
         }
-        x[n + j][j] = 1.0;
-    }
-    for j in 0..n {
-        for i in 0..m {
-            x[j][i] = b[j + i * n];
-        }
+        x[j][j] = 1.0;
     }
     let mut lum = MatMut::new(&mut lu);
     let norm_r = dense::norm_one(m, m, lum.rb());
-    let mut xm = MatMut::new(&mut x);
-    if dense::gauss_solve(m, &mut lum, &mut xm, n + m).is_err() {
+    if dense::gauss_solve(m, &mut lum, &mut MatMut::new(&mut x), m).is_err() {
         return Err(RiccatiError::InvalidArgument { what: "R is singular" });
     }
-    let mut norm_inv = 0.0f64;
-    for j in 0..m {
-        let mut sum = 0.0;
-        for i in 0..m {
-            sum += xm[(i, n + j)].abs();
-        }
-        norm_inv = crate::float::running_max(norm_inv, sum);
-    }
+    let norm_inv = dense::norm_one(m, m, MatRef::new(&x));
     if !(1.0 / (norm_r * norm_inv) >= 1e-14) {
         return Err(RiccatiError::InvalidArgument { what: "R is singular to working precision" });
     }
+    let mut low = [[0.0f64; CAP]; CAP];
+    newton::inverse_to_double_double(m, r, &mut x, &mut low);
+    // Each entry converged on its own; R⁻¹ is symmetric: the lower triangle, mirrored.
     for j in 0..m {
         for i in 0..m {
-            r_inverse[i + j * m] = 0.5 * (xm[(i, n + j)] + xm[(j, n + i)]);
+            let (row, col) = if i >= j { (i, j) } else { (j, i) };
+            r_inverse[i + j * m] = x[col][row];
+            r_inverse_low[i + j * m] = low[col][row];
         }
     }
-    // xm[:, :n] = R⁻¹ Bᵀ; S = B (R⁻¹ Bᵀ), symmetrized.
+    // S = B (R⁻¹ Bᵀ), symmetrized.
+    let mut y = [[0.0f64; CAP]; MAX_DYN_ORDER];
+    for (j, column) in y.iter_mut().enumerate().take(n) {
+        for (c, v) in column.iter_mut().enumerate().take(m) {
+            for d in 0..m {
+                *v += r_inverse[c + d * m] * b[j + d * n];
+            }
+        }
+    }
     for j in 0..n {
         for i in 0..n {
             let mut v = 0.0;
             for c in 0..m {
-                v += b[i + c * n] * xm[(c, j)];
+                v += b[i + c * n] * y[j][c];
             }
             s[i + j * n] = v;
         }

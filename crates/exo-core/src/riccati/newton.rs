@@ -345,6 +345,23 @@ pub(crate) fn residual_accurate<const LD: usize>(
     norm
 }
 
+/// As [`residual_accurate`], but with the closed loop A − SP for Newton's next step: SP
+/// rounded from its double-double value (of the factored S, when the equation has one) into
+/// `w.sp`, not its evaluation in double. On badly conditioned data the two differ far more
+/// than by rounding — with S = B R⁻¹ Bᵀ of κ(R) = 1e12, the rounded S is 2e-4 off in every
+/// entry, and Newton's method on that operator crept towards P by a factor 0.03 per step
+/// where this one converges quadratically.
+pub(crate) fn residual_accurate_for_step<const LD: usize>(
+    eq: &Equation<'_, LD>,
+    p: MatRef<'_, LD>,
+    w: &mut ResidualWork<'_, LD>,
+    w_lo: &mut MatMut<'_, LD>,
+) -> f64 {
+    let norm = residual_norm_accurate(eq, p, &mut w.r, &mut w.sp, w_lo);
+    minus_sp(eq, w.sp.rb(), &mut w.ac);
+    norm
+}
+
 /// Error-free transformations for the double-double residual.
 mod dd {
     /// a + b = s + e exactly (Knuth's TwoSum).
@@ -492,8 +509,9 @@ fn factored_product<E: ExactProduct, const LD: usize>(f: &Factor<'_, LD>, p: &Pr
                 add_outer::<E, LD>(&mut w, g, &y);
             }
         }
-        FactorWeights::Symmetric { k, values } => {
-            // (k ≤ MAX_DYN_INPUTS and k² weights: checked by `solve_dyn_factored`.)
+        FactorWeights::Symmetric { k, values, low } => {
+            // (k ≤ MAX_DYN_INPUTS, k² weights and no or k² tails: checked by
+            // `solve_dyn_factored`.)
             let mut z = [Column::<LD>::ZERO; MAX_DYN_INPUTS];
             for (z, g) in z.iter_mut().zip(f.g.iter().take(k)) {
                 *z = row_times(g, p);
@@ -502,6 +520,11 @@ fn factored_product<E: ExactProduct, const LD: usize>(f: &Factor<'_, LD>, p: &Pr
                 let mut y = Column::<LD>::ZERO;
                 for (d, z) in z.iter().take(k).enumerate() {
                     y.add_dd_times::<E>(z, scaled(values.get(c + d * k).copied().unwrap_or(f64::NAN)));
+                    // The weight's tail (below the rounding of its value) needs no exact product.
+                    let tail = scaled(low.get(c + d * k).copied().unwrap_or(0.0));
+                    for (lo, &hi) in y.lo.iter_mut().zip(&z.hi) {
+                        *lo += hi * tail;
+                    }
                 }
                 add_outer::<E, LD>(&mut w, g, &y);
             }
@@ -665,6 +688,64 @@ fn residual_dd<E: ExactProduct, const LD: usize>(
     dense::frobenius(n, n, r.rb())
 }
 
+/// Most steps of [`inverse_to_double_double`]: each squares the size of I − RX, ≈ κ(R)ε at
+/// the start, and κ(R) ≤ 1e14 (the weight's conditioning test) needs four.
+const INVERSE_STEPS: usize = 5;
+
+/// R⁻¹ as the unevaluated sum `hi + lo` to double-double accuracy, from `hi` ≈ R⁻¹ in double
+/// (m×m, `hi[j][i]` = X_ij; `r` column-major, m ≤ CAP): Newton's iteration for the inverse,
+/// X ← X + X(I − RX), with the residual I − RX evaluated in double-double, the correction
+/// added to the tail. The rounded inverse alone is κ(R)ε off, and a weight B R⁻¹ Bᵀ made of
+/// it is no longer the data's (badly conditioned R: κ = 1e10 moved P by 1e-7). Stops once the
+/// residual it applied was ≤ 1e-10: what is left, about its square, is below the tail's
+/// rounding.
+#[allow(clippy::needless_range_loop)] // i, j, k index three matrices at once
+pub(crate) fn inverse_to_double_double<const CAP: usize>(
+    m: usize,
+    r: &[f64],
+    hi: &mut [[f64; CAP]; CAP],
+    lo: &mut [[f64; CAP]; CAP],
+) {
+    use dd::{Dekker, ExactProduct};
+    let m = m.min(CAP);
+    let entry = |i: usize, k: usize| r.get(i + k * m).copied().unwrap_or(f64::NAN);
+    for _ in 0..INVERSE_STEPS {
+        // E = I − R X, X = hi + lo.
+        let mut e = [[0.0f64; CAP]; CAP];
+        let mut largest = 0.0f64;
+        for j in 0..m {
+            for i in 0..m {
+                let (mut sum, mut tail) = (if i == j { 1.0 } else { 0.0 }, 0.0);
+                for k in 0..m {
+                    let rik = entry(i, k);
+                    let (p, p_err) = Dekker::two_prod(rik, Dekker::prepare(rik), hi[j][k], Dekker::prepare(hi[j][k]));
+                    let (s, s_err) = dd::two_sum(sum, -p);
+                    sum = s;
+                    tail += s_err - p_err - rik * lo[j][k];
+                }
+                e[j][i] = sum + tail;
+                largest = crate::float::running_max(largest, e[j][i].abs());
+            }
+        }
+        if largest == 0.0 {
+            return;
+        }
+        // X += X E (the product in double: E is small), renormalized.
+        for j in 0..m {
+            for i in 0..m {
+                let mut d = 0.0;
+                for k in 0..m {
+                    d += hi[k][i] * e[j][k];
+                }
+                (hi[j][i], lo[j][i]) = dd::two_sum(hi[j][i], lo[j][i] + d);
+            }
+        }
+        if largest <= 1e-10 {
+            return;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -813,7 +894,7 @@ mod tests {
         let diagonal = [FACTOR_WEIGHTS[0], 0.0, 0.0, FACTOR_WEIGHTS[1]];
         for (weights, w) in [
             (FactorWeights::Diagonal(&FACTOR_WEIGHTS), diagonal),
-            (FactorWeights::Symmetric { k: 2, values: &FACTOR_SYMMETRIC }, FACTOR_SYMMETRIC),
+            (FactorWeights::Symmetric { k: 2, values: &FACTOR_SYMMETRIC, low: &[] }, FACTOR_SYMMETRIC),
         ] {
             for exp in [0, 3] {
                 for _ in 0..200 {

@@ -595,9 +595,10 @@ fn schur_method<const NS: usize, const MS: usize>(
     let residual = if refine {
         // Newton steps on the residual evaluated in double-double (the plain one at this level
         // is mostly rounding noise), each kept when it lowers that accurate residual, which is
-        // the one reported; a second one when the first's error estimate shows it has not
-        // converged (`REFINE_STEPS`).
-        let mut norm = newton::residual_accurate(eq, p.rb(), &mut nw.res, &mut nw.delta);
+        // the one reported, each step's operator the closed loop of the rounded double-double
+        // S P; more while the error estimate shows no convergence (`REFINE_STEPS`).
+        let mut norm = newton::residual_accurate_for_step(eq, p.rb(), &mut nw.res, &mut nw.delta);
+        let mut last_step: Option<f64> = None;
         for _ in 0..REFINE_STEPS {
             dense::copy(n, n, p.rb(), &mut spare);
             // A failed Lyapunov solve leaves P (and the closed loop) as they were.
@@ -605,12 +606,16 @@ fn schur_method<const NS: usize, const MS: usize>(
                 break;
             }
             let step = dense::frobenius(n, n, nw.delta.rb()) / dense::frobenius(n, n, p.rb());
-            let after = newton::residual_accurate(eq, p.rb(), &mut nw.res, &mut nw.delta);
-            if !(after < norm) {
+            let after = newton::residual_accurate_for_step(eq, p.rb(), &mut nw.res, &mut nw.delta);
+            // A step is kept when it lowers the accurate residual or, after a first one, when it
+            // is at most half the one before: at the residual's own rounding level (P of size
+            // 1e5 near ρ_min) a step that halves the error can leave the residual higher, and
+            // discarding it had left P 6e-11 from the exact solution.
+            if !(after < norm || last_step.is_some_and(|last| step <= 0.5 * last)) {
                 dense::copy(n, n, spare.rb(), p);
-                newton::closed_loop(eq, p.rb(), &mut nw.res.sp, &mut nw.res.ac);
                 break;
             }
+            last_step = Some(step);
             error_estimate = step * (after / norm);
             norm = after;
             refined = true;
@@ -618,6 +623,8 @@ fn schur_method<const NS: usize, const MS: usize>(
                 break;
             }
         }
+        // The certificates judge the closed loop as a caller evaluates it, in double.
+        newton::closed_loop(eq, p.rb(), &mut nw.res.sp, &mut nw.res.ac);
         norm / newton::scale(eq, p.rb(), &mut nw.delta, &mut nw.lyap.t).max(f64::MIN_POSITIVE)
     } else {
         newton::residual(eq, p.rb(), &mut nw.res, &mut nw.delta, &mut nw.lyap.t)
@@ -689,14 +696,13 @@ const LOOSE_COUPLING: f64 = 1e-9;
 const LOOSE_ERROR: f64 = 1e-14;
 const LOOSE_RESIDUAL: f64 = 1e-16;
 
-/// Refinement steps at most: a second one only while the first's error estimate is above
+/// Refinement steps at most: another only while the last one's error estimate is above
 /// [`LOOSE_ERROR`]. From the Schur solution of a rounded S, the first step on the residual of
 /// the factored S ([`Factor`]) corrects errors of up to 5e-7 and lands ≈ κe² away, which on
-/// ill-conditioned equations can still be far above rounding. Newton steps per `hinf_care`
-/// on the H∞ validation problems (tests/test_riccati.py, both deflations counted): one on 533
-/// of 550 random, 273 of 281 exoskeleton, 140 of 350 near ρ_min, 100 of 150 badly scaled;
-/// the worst error against the data's exact solution is then 4.2e-13.
-const REFINE_STEPS: usize = 2;
+/// ill-conditioned equations can still be far above rounding; with S = B R⁻¹ Bᵀ of
+/// κ(R) = 1e12 the Schur solution is up to 1e-2 off, and the steps converge quadratically
+/// from there (1e-2, 1e-4, 1e-8, then rounding).
+const REFINE_STEPS: usize = 4;
 
 /// The ordering by shifts ([`schur::deflate_unstable`]) on the Hessenberg form (h, z) of the
 /// 2n×2n Hamiltonian, the shifts estimated from its characteristic polynomial. Returns the

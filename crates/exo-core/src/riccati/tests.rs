@@ -838,3 +838,32 @@ fn polynomial_roots_recover_the_roots_a_polynomial_was_built_from() {
     }
     std::println!("worst gap-scaled relative error {worst:e}");
 }
+
+#[test]
+fn care_weight_inverts_a_badly_conditioned_r_to_double_double() {
+    // R = [[1, b], [b, c]] with b = 1 + 2⁻²⁰, c = b² + 2⁻⁴⁰: det R = 2⁻⁴⁰, κ(R) ≈ 4e12, and
+    // R⁻¹ = 2⁴⁰ [[c, −b], [−b, 1]] is a matrix of doubles, so the double-double inverse must
+    // round to it exactly. Gaussian elimination alone is 1e-6 off.
+    let b = 1.0 + libm::exp2(-20.0);
+    let c = 1.0 + libm::exp2(-19.0) + libm::exp2(-39.0);
+    assert_eq!(c - b * b, libm::exp2(-40.0)); // b² = 1 + 2⁻¹⁹ + 2⁻⁴⁰ is exact in double
+    let r = [1.0, b, b, c];
+    let scale = libm::exp2(40.0);
+    let exact = [c * scale, -b * scale, -b * scale, scale];
+    let mut eliminated = [[1.0, 0.0], [0.0, 1.0]];
+    let mut lu = [[1.0, b], [b, c]];
+    dense::gauss_solve(2, &mut MatMut::new(&mut lu), &mut MatMut::new(&mut eliminated), 2).unwrap();
+    let eliminated_error = (0..4).map(|k| ((eliminated[k / 2][k % 2] - exact[k]) / exact[k]).abs()).fold(0.0, f64::max);
+    assert!(eliminated_error > 1e-7, "elimination alone: {eliminated_error:.1e}");
+    // B = I: S = R⁻¹ itself.
+    let identity = [1.0, 0.0, 0.0, 1.0];
+    let (mut s, mut inverse, mut low) = ([0.0; 4], [0.0; 4], [0.0; 4]);
+    care_weight_dyn(2, 2, &identity, &r, &mut s, &mut inverse, &mut low).unwrap();
+    assert_eq!(inverse, exact);
+    assert_eq!(s, exact);
+    // The tails are the inverse's error below the rounding: 8.3e-25 relative measured, where
+    // the double-double evaluation of I − RX bounds it by ≈ κ(R)ε² = 2e-19.
+    for (tail, x) in low.iter().zip(exact) {
+        assert!(tail.abs() <= 1e-23 * x.abs(), "tail {tail:e} of {x:e}");
+    }
+}
