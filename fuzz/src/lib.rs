@@ -269,6 +269,53 @@ fn check_factored<const N: usize>(
     }
 }
 
+/// `care_weight_dyn` (S = B R⁻¹ Bᵀ, R⁻¹ to double-double) and `solve_dyn_factored` with B and
+/// that R⁻¹ as the factor, under the contract of [`solve`]. A refused R must be numerically
+/// singular, or have an inverse outside the range of double.
+fn check_care<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    q: &SMatrix<f64, N, N>,
+    b: &SMatrix<f64, N, 2>,
+    r: &SMatrix<f64, 2, 2>,
+    warm: Option<&[f64]>,
+    settings: &RiccatiSettings,
+) {
+    let (mut s, mut inverse, mut low) = ([0.0f64; 36], [0.0f64; 4], [0.0f64; 4]);
+    let weight = riccati::care_weight_dyn(N, 2, b.as_slice(), r.as_slice(), &mut s, &mut inverse, &mut low);
+    let inputs_finite = finite(b) && finite(r);
+    match weight {
+        Ok(()) => assert!(inputs_finite, "care_weight_dyn: Ok for non-finite B or R"),
+        Err(RiccatiError::NonFiniteInput) => {
+            return assert!(!inputs_finite, "care_weight_dyn: NonFiniteInput for finite data")
+        }
+        Err(RiccatiError::InvalidArgument { what }) => {
+            let eig = SymmetricEigen::new(*r).eigenvalues.abs();
+            let (lo, hi) = (eig.min(), eig.max());
+            let out_of_range = eig.iter().any(|v| !v.is_finite()) || lo <= 1e-300 || hi >= 1e300;
+            let refusable = out_of_range || lo <= 1e-13 * hi;
+            return assert!(inputs_finite && refusable, "care_weight_dyn: {what} for R with |eigenvalues| {eig:?}");
+        }
+        Err(e) => panic!("care_weight_dyn returned {e:?}"),
+    }
+    let s = SMatrix::<f64, N, N>::from_column_slice(&s[..N * N]);
+    let weights = riccati::FactorWeights::Symmetric { k: 2, values: &inverse, low: &low };
+    let factor = riccati::WeightFactor { columns: b.as_slice(), weights, shift: 0.0 };
+    let mut p = [0.0f64; 36];
+    let result =
+        riccati::solve_dyn_factored(N, a.as_slice(), s.as_slice(), q.as_slice(), Some(&factor), warm, &mut p, settings);
+    let data_finite = finite(a) && finite(&s) && finite(q) && inverse.iter().chain(&low).all(|v| v.is_finite());
+    match result {
+        Ok(report) => {
+            assert!(data_finite, "care: Ok for non-finite data");
+            let p = SMatrix::<f64, N, N>::from_column_slice(&p[..N * N]);
+            check_solution(a, &s, q, &p, &report, settings);
+        }
+        Err(RiccatiError::NonFiniteInput) => assert!(!data_finite, "care: NonFiniteInput for finite data"),
+        Err(RiccatiError::InvalidArgument { what }) => panic!("care: InvalidArgument ({what}) for valid input"),
+        Err(_) => assert!(data_finite, "care: an error other than NonFiniteInput for non-finite data"),
+    }
+}
+
 /// Runs every entry on the data of order N and checks the contract.
 fn run<const N: usize>(bytes: &mut Bytes<'_>) {
     let (settings, valid) = settings(bytes.byte());
@@ -353,6 +400,9 @@ fn run<const N: usize>(bytes: &mut Bytes<'_>) {
     }
     if weight_kind != 1 {
         check_factored(&a, &s, &q, &b, (hinf, r, rho, &l), warm_slice.as_deref(), &settings);
+    }
+    if weight_kind == 2 {
+        check_care(&a, &q, &b, &bytes.symmetric(), warm_slice.as_deref(), &settings);
     }
     // The H∞ entry: same as hinf_weight + solve; r, ρ checked first.
     if hinf {

@@ -692,7 +692,10 @@ const LOOSE_COUPLING: f64 = 1e-9;
 /// again with the strict deflation. The step Δ solved L(Δ) = −R_before (L the closed loop's
 /// Lyapunov operator), so ‖L⁻¹‖ ≳ ‖Δ‖/‖R_before‖ and what is left, ≈ L⁻¹(R_after), is
 /// ≈ (‖Δ‖/‖P‖)·‖R_after‖/‖R_before‖ relative. On the validation problems 1.8 % of the
-/// exoskeleton's, 5 % of the random H∞ and most of those near ρ_min are computed again.
+/// exoskeleton's, 5 % of the random H∞ and most of those near ρ_min were computed again when
+/// the refinement took at most two steps, each kept only when it lowered the residual; with up
+/// to four, and a step kept when it halves the last one, far fewer are (1 of 300 in
+/// `tests.rs::loose_deflation_is_confirmed_or_replaced_by_the_strict_one`, against 15).
 const LOOSE_ERROR: f64 = 1e-14;
 const LOOSE_RESIDUAL: f64 = 1e-16;
 

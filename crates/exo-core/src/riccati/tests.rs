@@ -778,7 +778,9 @@ fn loose_deflation_is_confirmed_or_replaced_by_the_strict_one() {
             (x, y) => panic!("trial {trial}: {x:?} against {y:?}"),
         }
     }
-    assert!(confirmed >= 150 && replaced >= 3, "confirmed {confirmed}, replaced {replaced}");
+    // 209 and 1 (195 and 15 when the refinement took at most two steps, each kept only when it
+    // lowered the residual: the step that confirms the loose deflation now rarely fails).
+    assert!(confirmed >= 150 && replaced >= 1, "confirmed {confirmed}, replaced {replaced}");
 }
 
 /// Laguerre's roots against the roots a random real polynomial of degree 1–8 was built from
