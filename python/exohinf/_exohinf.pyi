@@ -502,9 +502,11 @@ def care(A: npt.ArrayLike, B: npt.ArrayLike, Q: npt.ArrayLike, R: npt.ArrayLike)
 
     Raises InputError (shapes, non-finite, Q or R not symmetric, R singular) or
     RiccatiError(reason in {"NoStabilizingSolution", "IllConditioned", "NoConvergence",
-    "SolutionOutOfRange"}). Data of any magnitude are solved in an exactly scaled frame. For a
-    diagonal R the Newton refinement corrects the residual of S = B diag(1/R_ii) Bᵀ in factored
-    form (exact in double-double), else that of S rounded to double.
+    "SolutionOutOfRange"}). Data of any magnitude are solved in an exactly scaled frame. The
+    Newton refinement corrects the residual of S = B R⁻¹ Bᵀ in factored form, in double-double
+    with R⁻¹ itself refined to double-double: P solves the equation of the data given, not of S
+    rounded to double (for κ(R) up to 1e10, within 1.3e-13 of the exact solution in
+    tests/test_riccati.py).
     """
 
 def hinf_care(

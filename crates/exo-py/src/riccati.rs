@@ -435,7 +435,8 @@ fn rho_min_bracket(
 
 /// The stabilizing solution of AᵀP + PA − P B R⁻¹ Bᵀ P + Q = 0 (python-control's `care`
 /// argument order; R symmetric and invertible, possibly indefinite), float64 (n, n), n ≤ 16.
-/// The refinement corrects the residual of S = B R⁻¹ Bᵀ in factored form (as `hinf_care`).
+/// The refinement corrects the residual of S = B R⁻¹ Bᵀ in factored form (as `hinf_care`),
+/// R⁻¹ refined to double-double (`care_weight_dyn`).
 #[pyfunction]
 #[pyo3(signature = (A, B, Q, R))]
 #[allow(non_snake_case)]
