@@ -110,12 +110,12 @@ fn settings(tag: u8) -> (RiccatiSettings, bool) {
 /// ‖AᵀP + PA + Q − PSP‖_F / max(‖ |Q| + |Aᵀ||P| + |P||A| + |P||S||P| ‖_F, MIN_POSITIVE).
 pub fn relative_residual<const N: usize>(
     a: &SMatrix<f64, N, N>,
-    s: &SMatrix<f64, N, N>,
+    (s, s_magnitude): (&SMatrix<f64, N, N>, &SMatrix<f64, N, N>),
     q: &SMatrix<f64, N, N>,
     p: &SMatrix<f64, N, N>,
 ) -> f64 {
     let r = a.transpose() * p + p * a + q - p * s * p;
-    let (aa, pa, sa) = (a.abs(), p.abs(), s.abs());
+    let (aa, pa, sa) = (a.abs(), p.abs(), s_magnitude.abs());
     let scale = q.abs() + aa.transpose() * pa + pa * aa + pa * sa * pa;
     r.norm() / scale.norm().max(f64::MIN_POSITIVE)
 }
@@ -140,10 +140,10 @@ fn times_pow2(x: f64, k: i32) -> f64 {
 /// recomputed residual of 0/0 and a closed loop evaluated to no correct digit).
 fn unit_frame<const N: usize>(
     a: &SMatrix<f64, N, N>,
-    s: &SMatrix<f64, N, N>,
+    (s, s_magnitude): (&SMatrix<f64, N, N>, &SMatrix<f64, N, N>),
     q: &SMatrix<f64, N, N>,
     p: &SMatrix<f64, N, N>,
-) -> [SMatrix<f64, N, N>; 4] {
+) -> [SMatrix<f64, N, N>; 5] {
     // The Hamiltonian [[A, −S], [−Q, −Aᵀ]] to unit size: S balanced against Q, then the larger
     // of ‖A‖ and √(‖S‖‖Q‖) to one (with S or Q zero, the other one to one).
     let (ea, es, eq) = (exponent(a), exponent(s), exponent(q));
@@ -154,20 +154,26 @@ fn unit_frame<const N: usize>(
         (ea, None, None) => (-ea.unwrap_or(0), 0),
     };
     let scaled = |m: &SMatrix<f64, N, N>, k: i32| m.map(|v| times_pow2(v, k));
-    [scaled(a, ka), scaled(s, ka - kb), scaled(q, ka + kb), scaled(p, kb)]
+    [scaled(a, ka), scaled(s, ka - kb), scaled(s_magnitude, ka - kb), scaled(q, ka + kb), scaled(p, kb)]
 }
 
-/// The checks on one `Ok(P)`.
+/// The checks on one `Ok(P)`. `factored`: S is not the data but the rounding of a product of
+/// factors whose terms have the componentwise size given (|B||R⁻¹||B|ᵀ for B R⁻¹ Bᵀ): P solves
+/// the factors' equation, so the residual recomputed with S is relative to that size, and only
+/// where S is rounded to ε at all — a subnormal entry is not (fuzzing:
+/// regressions/riccati-factored-subnormal-weight, S = 6e-321 from (2/r) = 1.1e-308 times
+/// b² = 5.4e-13, rounded 5e-5 off).
 fn check_solution<const N: usize>(
     a: &SMatrix<f64, N, N>,
-    s: &SMatrix<f64, N, N>,
+    (s, factored): (&SMatrix<f64, N, N>, Option<&SMatrix<f64, N, N>>),
     q: &SMatrix<f64, N, N>,
     p: &SMatrix<f64, N, N>,
     report: &riccati::RiccatiReport,
     settings: &RiccatiSettings,
 ) {
     assert!(finite(p), "Ok with a non-finite P: {p:?}");
-    let [a, s, q, p] = &unit_frame(a, s, q, p);
+    let s_rounded_to_eps = factored.is_none() || !s.iter().any(|v| v.is_subnormal());
+    let [a, s, s_magnitude, q, p] = &unit_frame(a, (s, factored.unwrap_or(s)), q, p);
     let f = a - s * p;
     if std::env::var_os("EXO_FUZZ_EXPLAIN").is_some() {
         eprintln!("A = {a}S = {s}Q = {q}P = {p}report = {report:?}\nsettings = {settings:?}\nA - SP = {f}");
@@ -175,8 +181,8 @@ fn check_solution<const N: usize>(
     let pmax = p.abs().max();
     assert!((p - p.transpose()).abs().max() <= 1e-12 * pmax, "P not symmetric: {p:?}");
     assert!(report.residual <= settings.max_residual, "reported residual {} > max", report.residual);
-    let residual = relative_residual(a, s, q, p);
-    if residual.is_finite() {
+    let residual = relative_residual(a, (s, s_magnitude), q, p);
+    if residual.is_finite() && s_rounded_to_eps {
         assert!(
             residual <= 2.0 * settings.max_residual + 1e-13,
             "recomputed residual {residual:e} (report {:e})",
@@ -261,7 +267,10 @@ fn check_factored<const N: usize>(
         Ok(report) => {
             assert!(data_finite, "factored: Ok for non-finite data");
             let p = SMatrix::<f64, N, N>::from_column_slice(&p[..N * N]);
-            check_solution(a, s, q, &p, &report, settings);
+            let magnitude = SMatrix::<f64, N, N>::from_fn(|i, j| {
+                columns.chunks_exact(N).zip(&weights).map(|(g, w)| (w * g[i] * g[j]).abs()).sum()
+            });
+            check_solution(a, (s, Some(&magnitude)), q, &p, &report, settings);
         }
         Err(RiccatiError::NonFiniteInput) => assert!(!data_finite, "factored: NonFiniteInput for finite data"),
         Err(RiccatiError::InvalidArgument { what }) => panic!("factored: InvalidArgument ({what}) for valid input"),
@@ -308,7 +317,12 @@ fn check_care<const N: usize>(
         Ok(report) => {
             assert!(data_finite, "care: Ok for non-finite data");
             let p = SMatrix::<f64, N, N>::from_column_slice(&p[..N * N]);
-            check_solution(a, &s, q, &p, &report, settings);
+            // S = B R⁻¹ Bᵀ can cancel far below |B||R⁻¹||B|ᵀ (R nearly singular): its rounding
+            // to double is ε of the latter, and P solves the data's equation, not the rounded one
+            // (`check_solution`).
+            let inverse = SMatrix::<f64, 2, 2>::from_column_slice(&inverse);
+            let magnitude = b.abs() * inverse.abs() * b.abs().transpose();
+            check_solution(a, (&s, Some(&magnitude)), q, &p, &report, settings);
         }
         Err(RiccatiError::NonFiniteInput) => assert!(!data_finite, "care: NonFiniteInput for finite data"),
         Err(RiccatiError::InvalidArgument { what }) => panic!("care: InvalidArgument ({what}) for valid input"),
@@ -387,7 +401,7 @@ fn run<const N: usize>(bytes: &mut Bytes<'_>) {
     match fixed {
         Ok(sol) => {
             assert!(valid && data_finite, "Ok for invalid settings or non-finite data");
-            check_solution(&a, &s, &q, &sol.p, &sol.report, &settings);
+            check_solution(&a, (&s, None), &q, &sol.p, &sol.report, &settings);
         }
         Err(RiccatiError::InvalidArgument { what }) => assert!(!valid, "InvalidArgument ({what}) for valid settings"),
         Err(RiccatiError::NonFiniteInput) => {
