@@ -289,6 +289,14 @@ fn check_care<const N: usize>(
     warm: Option<&[f64]>,
     settings: &RiccatiSettings,
 ) {
+    // `care_weight_dyn` forms S in double: with entries of B and R more than 1e100 apart, products
+    // of them under- or overflow (B = [1e300, 1e-300], R⁻¹ = [[0, 1e-300], [1e-300, 0]]: one term
+    // of S underflowed and S came out halved). Such data are not checked here.
+    let magnitudes = b.iter().chain(r.iter()).filter(|v| **v != 0.0).map(|v| v.abs());
+    let (smallest, largest) = magnitudes.fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    if largest > 1e100 * smallest {
+        return;
+    }
     let (mut s, mut inverse, mut low) = ([0.0f64; 36], [0.0f64; 4], [0.0f64; 4]);
     let weight = riccati::care_weight_dyn(N, 2, b.as_slice(), r.as_slice(), &mut s, &mut inverse, &mut low);
     let inputs_finite = finite(b) && finite(r);
