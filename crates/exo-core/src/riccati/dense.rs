@@ -123,15 +123,17 @@ pub(crate) fn matmul<const LD: usize>(
     b: MatRef<'_, LD>,
     c: &mut MatMut<'_, LD>,
 ) {
+    // Each column is summed in a local array (registers at small LD), not through `c`.
     for j in 0..p {
-        for i in 0..m {
-            c[(i, j)] = 0.0;
-        }
+        let mut col = [0.0f64; LD];
         for l in 0..k {
             let blj = b[(l, j)];
-            for i in 0..m {
-                c[(i, j)] += a[(i, l)] * blj;
+            for (i, v) in col.iter_mut().enumerate().take(m) {
+                *v += a[(i, l)] * blj;
             }
+        }
+        for (i, &v) in col.iter().enumerate().take(m) {
+            c[(i, j)] = v;
         }
     }
 }

@@ -43,8 +43,11 @@ pub(crate) struct LyapunovInfo {
 /// Largest order solved by the symmetric Kronecker form.
 pub(crate) const KRONECKER_MAX_ORDER: usize = 4;
 const KDIM: usize = KRONECKER_MAX_ORDER * (KRONECKER_MAX_ORDER + 1) / 2;
-// `eliminate` updates pairs of rows up to an even end inside the storage.
-const _: () = assert!(KDIM & 1 == 0);
+/// A stored row of the Kronecker system: KDIM coefficients, the right-hand side, and one
+/// padding entry, so that `eliminate` updates whole rows in pairs of entries.
+const ROW: usize = KDIM + 2;
+// `eliminate` and `resolve` work in pairs up to an even end inside the storage.
+const _: () = assert!(KDIM & 1 == 0 && ROW & 1 == 0);
 
 /// Workspace of a Lyapunov solve: three n×n blocks, and the last Kronecker factorization
 /// (for [`resolve`]).
@@ -55,11 +58,14 @@ pub(crate) struct LyapunovWork<'a, const LD: usize> {
     pub lu: KroneckerLu,
 }
 
-/// The eliminated symmetric Kronecker system of the last F (n ≤ 4): multipliers and U in the
-/// columns of `k` (the right-hand side's column `KDIM` is scratch), the row interchanges in
-/// `piv`, the pivots' reciprocals in `inv_pivot`; `dim` 0 until a factorization succeeded.
+/// The eliminated symmetric Kronecker system of the last F (n ≤ 4): U in the upper triangle
+/// of the rows `k` (below it, and in the right-hand side's entry `KDIM`, scratch), the
+/// multipliers of pivot step c in `mult[c]` (zero outside the rows below the pivot), the row
+/// interchanges in `piv`, the pivots' reciprocals in `inv_pivot`; `dim` 0 until a
+/// factorization succeeded.
 pub(crate) struct KroneckerLu {
-    k: [[f64; KDIM]; KDIM + 1],
+    k: [[f64; ROW]; KDIM],
+    mult: [[f64; KDIM]; KDIM],
     piv: [usize; KDIM],
     inv_pivot: [f64; KDIM],
     dim: usize,
@@ -67,7 +73,7 @@ pub(crate) struct KroneckerLu {
 
 impl KroneckerLu {
     pub(crate) fn new() -> Self {
-        Self { k: [[0.0; KDIM]; KDIM + 1], piv: [0; KDIM], inv_pivot: [0.0; KDIM], dim: 0 }
+        Self { k: [[0.0; ROW]; KDIM], mult: [[0.0; KDIM]; KDIM], piv: [0; KDIM], inv_pivot: [0.0; KDIM], dim: 0 }
     }
 }
 
@@ -184,8 +190,12 @@ fn packed(p: usize, q: usize) -> usize {
 
 /// Fᵀ X + X F = C for n = LD ≤ [`KRONECKER_MAX_ORDER`] by the symmetric Kronecker form (the
 /// order a compile-time constant, so every loop below has constant bounds). The system is
-/// stored by columns (`k[col][row]`, the right-hand side as column `KDIM`), so that each
-/// elimination update runs down a contiguous column; the factorization stays in `lu`.
+/// stored by rows (`k[row][col]`, the right-hand side as entry `KDIM`): a row interchange moves
+/// two whole rows, and each elimination update runs along a contiguous row in aligned pairs,
+/// so that every load of a pair reads what one earlier store of a pair wrote. (Stored by
+/// columns, each interchange wrote single entries that the next pair loads straddled, and
+/// the elimination spent half the warm solve's time waiting on memory.) The factorization
+/// stays in `lu`.
 fn kronecker<const LD: usize>(
     f: MatRef<'_, LD>,
     c: MatRef<'_, LD>,
@@ -194,8 +204,7 @@ fn kronecker<const LD: usize>(
 ) -> Result<(), LyapunovError> {
     let n = LD.min(KRONECKER_MAX_ORDER);
     let dim = kronecker_dim::<LD>();
-    let KroneckerLu { k, piv, inv_pivot, .. } = lu;
-    *k = [[0.0f64; KDIM]; KDIM + 1];
+    let KroneckerLu { k, mult, piv, inv_pivot, .. } = lu;
     equations::<0, LD>(f, c, k);
     equations::<1, LD>(f, c, k);
     equations::<2, LD>(f, c, k);
@@ -212,37 +221,40 @@ fn kronecker<const LD: usize>(
     let tiny = f64::EPSILON * f64::EPSILON * 4.0 * big * dim as f64;
     // One elimination step per pivot column, the column index a constant of each call so that
     // the short inner loops are fully unrolled (they were dominated by loop control).
-    eliminate::<0>(k, piv, inv_pivot, dim, tiny)?;
-    eliminate::<1>(k, piv, inv_pivot, dim, tiny)?;
-    eliminate::<2>(k, piv, inv_pivot, dim, tiny)?;
-    eliminate::<3>(k, piv, inv_pivot, dim, tiny)?;
-    eliminate::<4>(k, piv, inv_pivot, dim, tiny)?;
-    eliminate::<5>(k, piv, inv_pivot, dim, tiny)?;
-    eliminate::<6>(k, piv, inv_pivot, dim, tiny)?;
-    eliminate::<7>(k, piv, inv_pivot, dim, tiny)?;
-    eliminate::<8>(k, piv, inv_pivot, dim, tiny)?;
-    eliminate::<9>(k, piv, inv_pivot, dim, tiny)?;
+    let mut lu_step = Elimination { k, mult, piv, inv_pivot, dim, tiny };
+    lu_step.eliminate::<0>()?;
+    lu_step.eliminate::<1>()?;
+    lu_step.eliminate::<2>()?;
+    lu_step.eliminate::<3>()?;
+    lu_step.eliminate::<4>()?;
+    lu_step.eliminate::<5>()?;
+    lu_step.eliminate::<6>()?;
+    lu_step.eliminate::<7>()?;
+    lu_step.eliminate::<8>()?;
+    lu_step.eliminate::<9>()?;
     lu.dim = dim;
-    back_substitute(lu, x);
+    let rhs = core::array::from_fn(|r| lu.k[r][KDIM]);
+    back_substitute(lu, rhs, x);
     Ok(())
 }
 
-/// The rows (i, J), i ≤ J, of the symmetric Kronecker system of [`kronecker`] (into the zeroed
-/// `k`): Σ_l F_li x_lJ + Σ_l x_il F_lJ = C_iJ. J a constant of each call, so that the loops
-/// unroll and every index is a constant; nothing when J ≥ n.
+/// The rows (i, J), i ≤ J, of the symmetric Kronecker system of [`kronecker`] (each row
+/// whole, into `k`): Σ_l F_li x_lJ + Σ_l x_il F_lJ = C_iJ. J a constant of each call, so that
+/// the loops unroll and every index is a constant; nothing when J ≥ n.
 #[inline(always)]
-fn equations<const J: usize, const LD: usize>(f: MatRef<'_, LD>, c: MatRef<'_, LD>, k: &mut [[f64; KDIM]; KDIM + 1]) {
+fn equations<const J: usize, const LD: usize>(f: MatRef<'_, LD>, c: MatRef<'_, LD>, k: &mut [[f64; ROW]; KDIM]) {
     let n = LD.min(KRONECKER_MAX_ORDER);
     if J >= n {
         return;
     }
     for i in 0..=J {
-        let row = packed(i, J);
+        let mut row = [0.0f64; ROW];
         for l in 0..n {
-            k[packed(l, J)][row] += f[(l, i)];
-            k[packed(i, l)][row] += f[(l, J)];
+            row[packed(l, J)] += f[(l, i)];
+            row[packed(i, l)] += f[(l, J)];
         }
-        k[KDIM][row] = c[(i, J)];
+        row[KDIM] = c[(i, J)];
+        k[packed(i, J)] = row;
     }
 }
 
@@ -252,20 +264,19 @@ const fn kronecker_dim<const LD: usize>() -> usize {
     n * (n + 1) / 2
 }
 
-/// X from U x = (the eliminated right-hand side in column `KDIM`), unpacked symmetric.
+/// X from U x = `rhs` (the eliminated right-hand side), unpacked symmetric.
 /// By columns of U: each unknown, once known, is eliminated from all the rows above at once
 /// (independent lanes), so the chain of dependent operations is two multiplications and a
 /// subtraction per unknown (the pivots' reciprocals are at hand), where the row-by-row dot
-/// products chained every product and a division. As in `eliminate`, the rows above an odd
-/// r are updated in pairs, row r itself included and then overwritten with its value.
+/// products chained every product and a division.
 #[allow(clippy::needless_range_loop)] // as in `eliminate`: the index loops unroll, iterators did not
-fn back_substitute<const LD: usize>(lu: &KroneckerLu, x: &mut MatMut<'_, LD>) {
+fn back_substitute<const LD: usize>(lu: &KroneckerLu, rhs: [f64; KDIM], x: &mut MatMut<'_, LD>) {
     let (k, dim) = (&lu.k, kronecker_dim::<LD>());
-    let mut sol = k[KDIM];
+    let mut sol = rhs;
     for r in (0..dim).rev() {
         let v = sol[r] * lu.inv_pivot[r];
-        for i in 0..((r + 1) & !1) {
-            sol[i] -= k[r][i] * v;
+        for i in 0..r {
+            sol[i] -= k[i][r] * v;
         }
         sol[r] = v;
     }
@@ -307,70 +318,69 @@ pub(crate) fn resolve<const LD: usize>(
         let start = col & !1;
         let kept = (b[start], b[col]);
         for r in start..((dim + 1) & !1) {
-            b[r] -= lu.k[col][r] * kept.1;
+            b[r] -= lu.mult[col][r] * kept.1;
         }
         (b[start], b[col]) = kept;
     }
-    lu.k[KDIM] = b;
-    back_substitute(lu, x);
+    back_substitute(lu, b, x);
     true
 }
 
-/// Gaussian elimination with partial pivoting on pivot column `COL` of the column-stored
-/// system `k` (order `dim`, right-hand side in column `KDIM`), the pivot row into `piv[COL]`;
-/// nothing when COL ≥ dim.
-#[inline(always)]
-#[allow(clippy::needless_range_loop)] // index loops with constant bounds: these unroll, iterators did not
-fn eliminate<const COL: usize>(
-    k: &mut [[f64; KDIM]; KDIM + 1],
-    piv: &mut [usize; KDIM],
-    inv_pivot: &mut [f64; KDIM],
+/// The factorization in progress: the system's rows and the factors' storage of
+/// [`KroneckerLu`], its order, and the smallest pivot accepted.
+struct Elimination<'a> {
+    k: &'a mut [[f64; ROW]; KDIM],
+    mult: &'a mut [[f64; KDIM]; KDIM],
+    piv: &'a mut [usize; KDIM],
+    inv_pivot: &'a mut [f64; KDIM],
     dim: usize,
     tiny: f64,
-) -> Result<(), LyapunovError> {
-    if COL >= dim {
-        return Ok(());
-    }
-    let mut row = COL;
-    let mut best = k[COL][COL].abs();
-    for r in COL + 1..dim {
-        let v = k[COL][r].abs();
-        if v > best {
-            best = v;
-            row = r;
+}
+
+impl Elimination<'_> {
+    /// Gaussian elimination with partial pivoting on pivot column `COL`, the pivot row into
+    /// `piv[COL]`, the multipliers into `mult[COL]`; nothing when COL ≥ dim.
+    ///
+    /// The rows below the pivot are updated from the even column `COL & !1` to the end of the
+    /// storage, so that the update runs in aligned pairs: the one or two columns it covers at
+    /// or left of the pivot column are scratch from here on (their multipliers are in `mult`).
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // index loops with constant bounds: these unroll, iterators did not
+    fn eliminate<const COL: usize>(&mut self) -> Result<(), LyapunovError> {
+        let (k, dim) = (&mut *self.k, self.dim);
+        if COL >= dim {
+            return Ok(());
         }
-    }
-    if !(best > tiny) {
-        return Err(LyapunovError::Singular);
-    }
-    piv[COL] = row;
-    let (pivot_col, rest) = k.split_at_mut(COL + 1);
-    let Some(multipliers) = pivot_col.last_mut() else { return Err(LyapunovError::Singular) };
-    multipliers.swap(COL, row);
-    let inv = 1.0 / multipliers[COL];
-    inv_pivot[COL] = inv;
-    for r in COL + 1..dim {
-        multipliers[r] *= inv;
-    }
-    // Columns right of the pivot and the right-hand side. The multiplier columns left of it are
-    // not interchanged again: [`resolve`] replays the interchanges and eliminations in order.
-    //
-    // The update runs from an even row to an even end, so that it vectorizes in pairs of rows
-    // (the compiler leaves the odd-length column below the pivot scalar), with zero multipliers
-    // outside COL + 1..dim: the one or two rows it covers at or above the pivot are put back as
-    // they were (exactly: no signed zero or NaN from 0·top survives), and the rows from `dim`
-    // on are storage the solve never reads.
-    let (start, end) = (COL & !1, (dim + 1) & !1);
-    let mut m = [0.0f64; KDIM];
-    m[COL + 1..dim].copy_from_slice(&multipliers[COL + 1..dim]);
-    for column in rest.iter_mut() {
-        column.swap(COL, row);
-        let top = column[COL];
-        let kept = (column[start], column[COL]);
-        for r in start..end {
-            column[r] -= m[r] * top;
+        let mut row = COL;
+        let mut best = k[COL][COL].abs();
+        for r in COL + 1..dim {
+            let v = k[r][COL].abs();
+            if v > best {
+                best = v;
+                row = r;
+            }
         }
-        (column[start], column[COL]) = kept;
+        if !(best > self.tiny) {
+            return Err(LyapunovError::Singular);
+        }
+        self.piv[COL] = row;
+        k.swap(COL, row.min(KDIM - 1));
+        let (above, below) = k.split_at_mut(COL + 1);
+        let Some(pivot_row) = above.last() else { return Err(LyapunovError::Singular) };
+        let inv = 1.0 / pivot_row[COL];
+        self.inv_pivot[COL] = inv;
+        let mut m = [0.0f64; KDIM];
+        for r in COL + 1..dim {
+            m[r] = below[r - COL - 1][COL] * inv;
+        }
+        let start = COL & !1;
+        for r in COL + 1..dim {
+            let (update, factor) = (&mut below[r - COL - 1], m[r]);
+            for c in start..ROW {
+                update[c] -= factor * pivot_row[c];
+            }
+        }
+        self.mult[COL] = m;
+        Ok(())
     }
-    Ok(())
 }
