@@ -5,7 +5,8 @@
 //! step and spectra in the report), `certificates` (spectra off: the controller's setting),
 //! `bare` (certificates and no refinement: the ordered Schur method alone), and the warm path
 //! from the previous sample's P or, as the controller does, from the extrapolation
-//! 2P(t − 1 ms) − P(t − 2 ms).
+//! 2P(t − 1 ms) − P(t − 2 ms), in a fresh workspace per solve or, as the controller does, in
+//! one kept from solve to solve.
 
 use std::hint::black_box;
 
@@ -44,6 +45,20 @@ fn bench(c: &mut Criterion) {
             })
         });
     }
+    // The controller's warm solve: its scratch kept from sample to sample.
+    let mut workspace = riccati::RiccatiWorkspace::new();
+    group.bench_function("warm_newton_extrapolated_kept_workspace", |b| {
+        b.iter(|| {
+            riccati::solve_with(
+                &mut workspace,
+                black_box(&a),
+                black_box(&s),
+                black_box(&q),
+                Some(black_box(&p_extrapolated)),
+                black_box(&certificates),
+            )
+        })
+    });
     let mut p = [0.0; 16];
     group.bench_function("cold_schur_dyn_entry", |b| {
         b.iter(|| {

@@ -5,7 +5,8 @@
 //!     instruction_count WORKLOAD N
 //!
 //! WORKLOAD is a Riccati solve of `--bench riccati`'s problem — `cold` (default settings),
-//! `certificates`, `bare`, `warm` (from the extrapolated P, certificates: the controller's) —
+//! `certificates`, `bare`, `warm` (from the extrapolated P, certificates: the controller's),
+//! `warm_kept` (the same in a workspace kept from run to run, as the controller does) —
 //! or `tick` / `tick_cold`, the warm / cold tick of `--bench tick` along the gait (the leg on
 //! its reference; the reference is sampled for the measurements too, ≈ 0.6 k instructions per
 //! run).
@@ -49,6 +50,20 @@ fn main() {
                 .ok();
             }
         }
+        "warm_kept" => {
+            let mut workspace = riccati::RiccatiWorkspace::new();
+            for _ in 0..runs {
+                black_box(riccati::solve_with(
+                    &mut workspace,
+                    black_box(&a),
+                    black_box(&s),
+                    black_box(&q),
+                    Some(black_box(&extrapolated)),
+                    &certificates,
+                ))
+                .ok();
+            }
+        }
         "tick" | "tick_cold" => {
             let controller =
                 if workload == "tick" { common::controller_settings() } else { common::cold_controller_settings() };
@@ -65,7 +80,7 @@ fn main() {
             }
         }
         other => {
-            eprintln!("unknown workload {other:?}: cold, certificates, bare, warm, tick or tick_cold");
+            eprintln!("unknown workload {other:?}: cold, certificates, bare, warm, warm_kept, tick or tick_cold");
             std::process::exit(2);
         }
     }

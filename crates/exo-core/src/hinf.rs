@@ -169,6 +169,8 @@ pub struct HinfController {
     u_prev: Vec2,
     /// ρ⁻² L Lᵀ, the constant part of the H∞ weight ([`riccati::disturbance_weight`]).
     disturbance: Mat4,
+    /// The Riccati solves' scratch, kept from sample to sample.
+    workspace: riccati::RiccatiWorkspace<4>,
 }
 
 impl HinfController {
@@ -180,8 +182,9 @@ impl HinfController {
         let disturbance = riccati::disturbance_weight(settings.rho, &settings.l).map_err(ConfigError::Riccati)?;
         let x0 = Vec4::zeros();
         let u0 = Vec2::zeros();
-        let last = Self::solve_at(&model, &settings, &disturbance, &x0, &u0, None)?;
-        let controller = Self { model, settings, last, before: last.p, u_prev: u0, disturbance };
+        let mut workspace = riccati::RiccatiWorkspace::new();
+        let last = Self::solve_at(&mut workspace, &model, &settings, &disturbance, &x0, &u0, None)?;
+        let controller = Self { model, settings, last, before: last.p, u_prev: u0, disturbance, workspace };
         if settings.sampled_check == SampledCheck::Refuse {
             let spectral_radius = controller.sampled_spectral_radius(&x0, &u0)?;
             if spectral_radius.is_nan() || spectral_radius >= 1.0 {
@@ -193,6 +196,7 @@ impl HinfController {
 
     /// Linearizes at (x, u) and solves the H∞ equation there (from `warm` when given).
     fn solve_at(
+        workspace: &mut riccati::RiccatiWorkspace<4>,
         model: &Exoskeleton,
         settings: &HinfSettings,
         disturbance: &Mat4,
@@ -202,8 +206,8 @@ impl HinfController {
     ) -> Result<GainPoint, ConfigError> {
         let lin = model.jacobians(x, u).map_err(ConfigError::Model)?;
         let s = riccati::hinf_weight_with(&lin.b, settings.r, disturbance).map_err(ConfigError::Riccati)?;
-        let sol =
-            riccati::solve_fixed(&lin.a, &s, &settings.q, warm, &settings.riccati).map_err(ConfigError::Riccati)?;
+        let sol = riccati::solve_with(workspace, &lin.a, &s, &settings.q, warm, &settings.riccati)
+            .map_err(ConfigError::Riccati)?;
         Ok(GainPoint { p: sol.p, k: lin.b.transpose() * sol.p / settings.r, report: sol.report })
     }
 
@@ -222,7 +226,15 @@ impl HinfController {
 
     /// The Riccati solution and gain at an arbitrary operating point (x, u), cold.
     pub fn gain_at(&self, x: &Vec4, u: &Vec2) -> Result<GainPoint, ConfigError> {
-        Self::solve_at(&self.model, &self.settings, &self.disturbance, x, u, None)
+        Self::solve_at(
+            &mut riccati::RiccatiWorkspace::new(),
+            &self.model,
+            &self.settings,
+            &self.disturbance,
+            x,
+            u,
+            None,
+        )
     }
 
     /// Spectral radius of the zero-order-hold closed loop x(k+1) = (Φ − ΓK)x(k) of the
@@ -273,7 +285,9 @@ pub fn path_code(path: Option<SolvePath>) -> u8 {
 impl JointController for HinfController {
     fn reset(&mut self, x0: &Vec4) {
         self.u_prev = Vec2::zeros();
-        if let Ok(point) = Self::solve_at(&self.model, &self.settings, &self.disturbance, x0, &self.u_prev, None) {
+        let solved =
+            Self::solve_at(&mut self.workspace, &self.model, &self.settings, &self.disturbance, x0, &self.u_prev, None);
+        if let Ok(point) = solved {
             self.last = point;
         }
         self.before = self.last.p;
@@ -287,14 +301,22 @@ impl JointController for HinfController {
         }
         let guess = self.last.p * 2.0 - self.before;
         self.before = self.last.p;
-        let (status, path) =
-            match Self::solve_at(&self.model, &self.settings, &self.disturbance, x_hat, &self.u_prev, Some(&guess)) {
-                Ok(point) => {
-                    self.last = point;
-                    (ControlStatus::Ok, path_code(Some(point.report.path)))
-                }
-                Err(_) => (ControlStatus::HeldLastGain, path_code(None)),
-            };
+        let solved = Self::solve_at(
+            &mut self.workspace,
+            &self.model,
+            &self.settings,
+            &self.disturbance,
+            x_hat,
+            &self.u_prev,
+            Some(&guess),
+        );
+        let (status, path) = match solved {
+            Ok(point) => {
+                self.last = point;
+                (ControlStatus::Ok, path_code(Some(point.report.path)))
+            }
+            Err(_) => (ControlStatus::HeldLastGain, path_code(None)),
+        };
         let e = x_hat - x_d;
         let torque = self.saturate(self.feedforward(reference) - self.last.k * e);
         // Finite by construction (finite inputs, finite gain); guarded all the same.

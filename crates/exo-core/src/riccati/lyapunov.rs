@@ -55,7 +55,7 @@ pub(crate) struct LyapunovWork<'a, const LD: usize> {
     pub t: MatMut<'a, LD>,
     pub u: MatMut<'a, LD>,
     pub w: MatMut<'a, LD>,
-    pub lu: KroneckerLu,
+    pub lu: &'a mut KroneckerLu,
 }
 
 /// The eliminated symmetric Kronecker system of the last F (n ≤ 4): U in the upper triangle
@@ -63,6 +63,7 @@ pub(crate) struct LyapunovWork<'a, const LD: usize> {
 /// multipliers of pivot step c in `mult[c]` (zero outside the rows below the pivot), the row
 /// interchanges in `piv`, the pivots' reciprocals in `inv_pivot`; `dim` 0 until a
 /// factorization succeeded.
+#[derive(Clone)]
 pub(crate) struct KroneckerLu {
     k: [[f64; ROW]; KDIM],
     mult: [[f64; KDIM]; KDIM],
@@ -75,6 +76,23 @@ impl KroneckerLu {
     pub(crate) fn new() -> Self {
         Self { k: [[0.0; ROW]; KDIM], mult: [[0.0; KDIM]; KDIM], piv: [0; KDIM], inv_pivot: [0.0; KDIM], dim: 0 }
     }
+
+    /// Every entry set to `value`, the factorization invalidated (tests of kept workspaces).
+    #[cfg(test)]
+    pub(crate) fn fill(&mut self, value: f64) {
+        *self = Self {
+            k: [[value; ROW]; KDIM],
+            mult: [[value; KDIM]; KDIM],
+            piv: [0; KDIM],
+            inv_pivot: [value; KDIM],
+            dim: 0,
+        };
+    }
+
+    /// Forgets the factorization (a new equation: [`resolve`] must not replay the last one's).
+    pub(crate) fn invalidate(&mut self) {
+        self.dim = 0;
+    }
 }
 
 /// Solves Fᵀ X + X F = C for the n×n `f` and symmetric `c`, writing X into `x`.
@@ -85,9 +103,9 @@ pub(crate) fn solve<const LD: usize>(
     x: &mut MatMut<'_, LD>,
     work: &mut LyapunovWork<'_, LD>,
 ) -> Result<LyapunovInfo, LyapunovError> {
-    work.lu.dim = 0;
+    work.lu.invalidate();
     if n == LD && LD <= KRONECKER_MAX_ORDER {
-        kronecker(f, c, x, &mut work.lu)?;
+        kronecker(f, c, x, work.lu)?;
         return Ok(LyapunovInfo { sweeps: 0 });
     }
     let LyapunovWork { t, u, w, .. } = work;

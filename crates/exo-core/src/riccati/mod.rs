@@ -490,7 +490,8 @@ pub fn hinf_weight_with<const N: usize, const M: usize>(
     Ok((s + s.transpose()) * 0.5)
 }
 
-fn solve_in<const N: usize, const MS: usize>(
+fn solve_order<const N: usize, const MS: usize>(
+    work: &mut RiccatiWorkspace<N>,
     a: &SMatrix<f64, N, N>,
     s: &SMatrix<f64, N, N>,
     q: &SMatrix<f64, N, N>,
@@ -498,7 +499,6 @@ fn solve_in<const N: usize, const MS: usize>(
     settings: &RiccatiSettings,
 ) -> Result<RiccatiSolution<N>, RiccatiError> {
     let mut p = SMatrix::<f64, N, N>::zeros();
-    let mut work = solver::Workspace::<N, MS>::new();
     let inputs = solver::Inputs {
         n: N,
         a: MatRef::new(&a.data.0),
@@ -507,14 +507,15 @@ fn solve_in<const N: usize, const MS: usize>(
         warm: warm.map(|w| MatRef::new(&w.data.0)),
         factor: None,
     };
-    let report = solver::solve(&inputs, &mut MatMut::new(&mut p.data.0), &mut work, settings)?;
+    let report = solver::solve::<N, MS>(&inputs, &mut MatMut::new(&mut p.data.0), &mut work.0, settings)?;
     Ok(RiccatiSolution { p, report })
 }
 
 /// The fixed-size entry: the engine instantiated for exactly N (Hamiltonian 2N), chosen at
 /// compile time (`N` is a constant, so only one arm survives), so every kernel runs with
 /// compile-time sizes.
-pub(crate) fn solve_fixed<const N: usize>(
+fn solve_fixed<const N: usize>(
+    work: &mut RiccatiWorkspace<N>,
     a: &SMatrix<f64, N, N>,
     s: &SMatrix<f64, N, N>,
     q: &SMatrix<f64, N, N>,
@@ -522,22 +523,22 @@ pub(crate) fn solve_fixed<const N: usize>(
     settings: &RiccatiSettings,
 ) -> Result<RiccatiSolution<N>, RiccatiError> {
     match N {
-        1 => solve_in::<N, 2>(a, s, q, warm, settings),
-        2 => solve_in::<N, 4>(a, s, q, warm, settings),
-        3 => solve_in::<N, 6>(a, s, q, warm, settings),
-        4 => solve_in::<N, 8>(a, s, q, warm, settings),
-        5 => solve_in::<N, 10>(a, s, q, warm, settings),
-        6 => solve_in::<N, 12>(a, s, q, warm, settings),
-        7 => solve_in::<N, 14>(a, s, q, warm, settings),
-        8 => solve_in::<N, 16>(a, s, q, warm, settings),
-        9 => solve_in::<N, 18>(a, s, q, warm, settings),
-        10 => solve_in::<N, 20>(a, s, q, warm, settings),
-        11 => solve_in::<N, 22>(a, s, q, warm, settings),
-        12 => solve_in::<N, 24>(a, s, q, warm, settings),
-        13 => solve_in::<N, 26>(a, s, q, warm, settings),
-        14 => solve_in::<N, 28>(a, s, q, warm, settings),
-        15 => solve_in::<N, 30>(a, s, q, warm, settings),
-        16 => solve_in::<N, 32>(a, s, q, warm, settings),
+        1 => solve_order::<N, 2>(work, a, s, q, warm, settings),
+        2 => solve_order::<N, 4>(work, a, s, q, warm, settings),
+        3 => solve_order::<N, 6>(work, a, s, q, warm, settings),
+        4 => solve_order::<N, 8>(work, a, s, q, warm, settings),
+        5 => solve_order::<N, 10>(work, a, s, q, warm, settings),
+        6 => solve_order::<N, 12>(work, a, s, q, warm, settings),
+        7 => solve_order::<N, 14>(work, a, s, q, warm, settings),
+        8 => solve_order::<N, 16>(work, a, s, q, warm, settings),
+        9 => solve_order::<N, 18>(work, a, s, q, warm, settings),
+        10 => solve_order::<N, 20>(work, a, s, q, warm, settings),
+        11 => solve_order::<N, 22>(work, a, s, q, warm, settings),
+        12 => solve_order::<N, 24>(work, a, s, q, warm, settings),
+        13 => solve_order::<N, 26>(work, a, s, q, warm, settings),
+        14 => solve_order::<N, 28>(work, a, s, q, warm, settings),
+        15 => solve_order::<N, 30>(work, a, s, q, warm, settings),
+        16 => solve_order::<N, 32>(work, a, s, q, warm, settings),
         _ => Err(RiccatiError::InvalidArgument { what: "order must be in 1..=16" }),
     }
 }
@@ -551,7 +552,7 @@ pub fn solve<const N: usize>(
     q: &SMatrix<f64, N, N>,
     settings: &RiccatiSettings,
 ) -> Result<RiccatiSolution<N>, RiccatiError> {
-    solve_fixed(a, s, q, None, settings)
+    solve_fixed(&mut RiccatiWorkspace::new(), a, s, q, None, settings)
 }
 
 /// As [`solve`], warm-started from `p_prev` (typically the previous sample's P): Newton's
@@ -563,7 +564,44 @@ pub fn solve_warm<const N: usize>(
     p_prev: &SMatrix<f64, N, N>,
     settings: &RiccatiSettings,
 ) -> Result<RiccatiSolution<N>, RiccatiError> {
-    solve_fixed(a, s, q, Some(p_prev), settings)
+    solve_fixed(&mut RiccatiWorkspace::new(), a, s, q, Some(p_prev), settings)
+}
+
+/// The scratch memory of the fixed-size solves (≈ 3 kB at N = 4), for a caller that solves
+/// at every sample: [`solve_with`] reuses it where [`solve`] and [`solve_warm`] zero a fresh
+/// one per call. No result depends on what it holds.
+#[derive(Clone)]
+pub struct RiccatiWorkspace<const N: usize>(solver::Workspace<N>);
+
+impl<const N: usize> RiccatiWorkspace<N> {
+    pub fn new() -> Self {
+        Self(solver::Workspace::new())
+    }
+}
+
+impl<const N: usize> Default for RiccatiWorkspace<N> {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl<const N: usize> fmt::Debug for RiccatiWorkspace<N> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("RiccatiWorkspace").finish_non_exhaustive()
+    }
+}
+
+/// [`solve`] (`p_prev` `None`) or [`solve_warm`] in the caller's `work`: the same results,
+/// without a fresh workspace per call.
+pub fn solve_with<const N: usize>(
+    work: &mut RiccatiWorkspace<N>,
+    a: &SMatrix<f64, N, N>,
+    s: &SMatrix<f64, N, N>,
+    q: &SMatrix<f64, N, N>,
+    p_prev: Option<&SMatrix<f64, N, N>>,
+    settings: &RiccatiSettings,
+) -> Result<RiccatiSolution<N>, RiccatiError> {
+    solve_fixed(work, a, s, q, p_prev, settings)
 }
 
 /// The H∞ Riccati equation AᵀP + PA + Q − P[(2/r)BBᵀ − ρ⁻²LLᵀ]P = 0: [`hinf_weight`], then
@@ -580,7 +618,7 @@ pub fn solve_hinf<const N: usize, const M: usize, const K: usize>(
     settings: &RiccatiSettings,
 ) -> Result<RiccatiSolution<N>, RiccatiError> {
     let s = hinf_weight(b, r, rho, l)?;
-    solve_fixed(a, &s, q, p_prev, settings)
+    solve_fixed(&mut RiccatiWorkspace::new(), a, &s, q, p_prev, settings)
 }
 
 /// The smallest ρ for which the H∞ equation at (A, B, Q, r, L) has a stabilizing, positive
@@ -632,7 +670,7 @@ fn solve_dyn_in<const NS: usize, const MS: usize>(
     p: &mut [f64],
     settings: &RiccatiSettings,
 ) -> Result<RiccatiReport, RiccatiError> {
-    let mut work = solver::Workspace::<NS, MS>::new();
+    let mut work = solver::Workspace::<NS>::new();
     let factor = match factor {
         Some(f) => {
             let g = f.columns.as_chunks::<NS>().0.get(..f.weights.k()).ok_or(SHORT_FACTOR)?;
@@ -651,7 +689,7 @@ fn solve_dyn_in<const NS: usize, const MS: usize>(
     // The solver starts from a zero P, as the fixed-size entry's.
     let p = columns_mut::<NS>(p)?;
     *p = [[0.0; NS]; NS];
-    solver::solve(&inputs, &mut MatMut::new(p), &mut work, settings)
+    solver::solve::<NS, MS>(&inputs, &mut MatMut::new(p), &mut work, settings)
 }
 
 /// What [`solve_dyn_factored`] reports for factor columns shorter than n·k entries.

@@ -8,17 +8,31 @@ use super::schur;
 use super::{RiccatiError, RiccatiReport, RiccatiSettings, SchurOrdering, SolvePath, Stage, Unstable};
 use crate::float::{running_max, running_min};
 
-/// Stack storage of one solve of order NS: eight NS×NS blocks and four vectors.
-/// The MS×MS Hamiltonian and its Schur vectors (MS = 2·NS) live on the cold path's own stack
-/// frame, so the warm path never touches (or zeroes) them.
-pub(crate) struct Workspace<const NS: usize, const MS: usize> {
+/// The scratch of a solve of order NS: eight NS×NS blocks, four vectors and the Newton
+/// steps' Kronecker factorization (n ≤ 4). Nothing in it carries over from one solve to the
+/// next — every entry is written before it is read, and the factorization is invalidated at
+/// the start — so a caller that solves at every sample may keep one instead of zeroing a
+/// fresh one each time (3 kB at NS = 4; a tenth of the warm solve's time). The 2NS×2NS
+/// Hamiltonian and its Schur vectors live on the cold path's own stack frame, so the warm path
+/// never touches (or zeroes) them.
+#[derive(Clone)]
+pub(crate) struct Workspace<const NS: usize> {
     small: [[[f64; NS]; NS]; 8],
     v: [[f64; NS]; 4],
+    lu: KroneckerLu,
 }
 
-impl<const NS: usize, const MS: usize> Workspace<NS, MS> {
+impl<const NS: usize> Workspace<NS> {
     pub(crate) fn new() -> Self {
-        Self { small: [[[0.0; NS]; NS]; 8], v: [[0.0; NS]; 4] }
+        Self { small: [[[0.0; NS]; NS]; 8], v: [[0.0; NS]; 4], lu: KroneckerLu::new() }
+    }
+
+    /// Every entry set to `value` (tests: a kept workspace must not change any result).
+    #[cfg(test)]
+    pub(crate) fn fill(&mut self, value: f64) {
+        self.small = [[[value; NS]; NS]; 8];
+        self.v = [[value; NS]; 4];
+        self.lu.fill(value);
     }
 }
 
@@ -52,10 +66,11 @@ pub(crate) struct Inputs<'a, const NS: usize> {
 pub(crate) fn solve<const NS: usize, const MS: usize>(
     inputs: &Inputs<'_, NS>,
     p: &mut MatMut<'_, NS>,
-    work: &mut Workspace<NS, MS>,
+    work: &mut Workspace<NS>,
     settings: &RiccatiSettings,
 ) -> Result<RiccatiReport, RiccatiError> {
     settings.validate()?;
+    work.lu.invalidate();
     // The engine is instantiated per exact order: n = NS is a compile-time constant below.
     if inputs.n != NS || MS != 2 * NS || NS == 0 {
         return Err(RiccatiError::InvalidArgument { what: "order does not match the workspace" });
@@ -67,7 +82,7 @@ pub(crate) fn solve<const NS: usize, const MS: usize>(
     let largest = [dense::max_abs(n, n, inputs.a), dense::max_abs(n, n, inputs.s), dense::max_abs(n, n, inputs.q)];
     let (ka, kb) = equation_scaling(largest);
     if largest.iter().all(|&v| v == 0.0 || (SAFE_MIN..=SAFE_MAX).contains(&v)) && kb.abs() <= MAX_IMBALANCE {
-        return solve_in_range(inputs, p, work, settings);
+        return solve_in_range::<NS, MS>(inputs, p, work, settings);
     }
     // (A, S, Q) → (2^ka A, 2^(ka−kb) S, 2^(ka+kb) Q) multiplies the residual by 2^(ka+kb) and
     // the solution by 2^kb, exactly: P̃ = 2^kb P solves the scaled equation, whose closed loop is
@@ -82,7 +97,7 @@ pub(crate) fn solve<const NS: usize, const MS: usize>(
         warm: warm.as_ref().map(MatRef::new),
         factor: inputs.factor.map(|f| Factor { exp: f.exp + ka - kb, ..f }),
     };
-    let result = solve_in_range(&inner, p, work, settings);
+    let result = solve_in_range::<NS, MS>(&inner, p, work, settings);
     let largest = dense::max_abs(n, n, p.rb());
     dense::copy(n, n, MatRef::new(&pow2_scaled(p.rb(), -kb)), p);
     match result {
@@ -152,7 +167,7 @@ fn equation_scaling(largest: [f64; 3]) -> (i32, i32) {
 fn solve_in_range<const NS: usize, const MS: usize>(
     inputs: &Inputs<'_, NS>,
     p: &mut MatMut<'_, NS>,
-    work: &mut Workspace<NS, MS>,
+    work: &mut Workspace<NS>,
     settings: &RiccatiSettings,
 ) -> Result<RiccatiReport, RiccatiError> {
     let n = NS;
@@ -166,9 +181,9 @@ fn solve_in_range<const NS: usize, const MS: usize>(
                 return Ok(report);
             }
         }
-        return cold(&eq, p, work, settings, counters, true);
+        return cold::<NS, MS>(&eq, p, work, settings, counters, true);
     }
-    cold(&eq, p, work, settings, counters, false)
+    cold::<NS, MS>(&eq, p, work, settings, counters, false)
 }
 
 /// max Re λ(F) of the n×n `f`, by the eigenvalue-only QR iteration in `t`.
@@ -428,18 +443,18 @@ fn positive_definite(settings: &RiccatiSettings, lo: f64, hi: f64) -> bool {
 }
 
 /// The warm path: Newton from the given P. `None` means "fall back to Schur".
-fn warm<const NS: usize, const MS: usize>(
+fn warm<const NS: usize>(
     eq: &Equation<'_, NS>,
     p: &mut MatMut<'_, NS>,
-    work: &mut Workspace<NS, MS>,
+    work: &mut Workspace<NS>,
     settings: &RiccatiSettings,
     counters: &mut Counters,
 ) -> Option<RiccatiReport> {
     let n = NS;
-    let [sp, ac, r, delta, t, u, w, mut spare] = blocks(&mut work.small);
-    let [d, e, _, _] = &mut work.v;
-    let mut nw =
-        NewtonWork { res: ResidualWork { sp, ac, r }, delta, lyap: LyapunovWork { t, u, w, lu: KroneckerLu::new() } };
+    let Workspace { small, v, lu } = work;
+    let [sp, ac, r, delta, t, u, w, mut spare] = blocks(small);
+    let [d, e, _, _] = v;
+    let mut nw = NewtonWork { res: ResidualWork { sp, ac, r }, delta, lyap: LyapunovWork { t, u, w, lu } };
     let residual =
         newton::iterate(eq, p, settings.max_newton_steps, settings.warm_tol, settings.warm_step_tol, &mut nw, counters)
             .ok()?;
@@ -469,13 +484,14 @@ fn warm<const NS: usize, const MS: usize>(
 fn cold<const NS: usize, const MS: usize>(
     eq: &Equation<'_, NS>,
     p: &mut MatMut<'_, NS>,
-    work: &mut Workspace<NS, MS>,
+    work: &mut Workspace<NS>,
     settings: &RiccatiSettings,
     mut counters: Counters,
     after_warm: bool,
 ) -> Result<RiccatiReport, RiccatiError> {
-    let mut run =
-        |ordering, coupling_tol| schur_method(eq, p, work, settings, ordering, coupling_tol, &mut counters, after_warm);
+    let mut run = |ordering, coupling_tol| {
+        schur_method::<NS, MS>(eq, p, work, settings, ordering, coupling_tol, &mut counters, after_warm)
+    };
     // Only a loose deflation leaves a solution unconfirmed (`None`).
     let settled =
         |solved: Option<RiccatiReport>| solved.ok_or(RiccatiError::NoConvergence { stage: Stage::HamiltonianQr });
@@ -498,7 +514,7 @@ fn cold<const NS: usize, const MS: usize>(
 fn schur_method<const NS: usize, const MS: usize>(
     eq: &Equation<'_, NS>,
     p: &mut MatMut<'_, NS>,
-    work: &mut Workspace<NS, MS>,
+    work: &mut Workspace<NS>,
     settings: &RiccatiSettings,
     ordering: SchurOrdering,
     coupling_tol: f64,
@@ -507,7 +523,7 @@ fn schur_method<const NS: usize, const MS: usize>(
 ) -> Result<Option<RiccatiReport>, RiccatiError> {
     let n = NS;
     let nn = 2 * n;
-    let Workspace { small, v } = work;
+    let Workspace { small, v, lu } = work;
     let [e, d1, d2, d3] = v;
     let (a, s, q) = (eq.a, eq.s, eq.q);
     let mut hbuf = [[0.0f64; MS]; MS];
@@ -583,8 +599,7 @@ fn schur_method<const NS: usize, const MS: usize>(
     }
 
     let [sp, ac, r, delta, t, u, w, mut spare] = blocks(small);
-    let mut nw =
-        NewtonWork { res: ResidualWork { sp, ac, r }, delta, lyap: LyapunovWork { t, u, w, lu: KroneckerLu::new() } };
+    let mut nw = NewtonWork { res: ResidualWork { sp, ac, r }, delta, lyap: LyapunovWork { t, u, w, lu } };
     // The plain residual decides whether to refine only when a threshold asks for it.
     let refine = settings.refine
         && (settings.refine_above == 0.0

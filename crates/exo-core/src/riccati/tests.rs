@@ -248,7 +248,7 @@ fn lyapunov_case<const M: usize>(rng: &mut Lcg, trial: usize) {
         t: MatMut::new(&mut t.data.0),
         u: MatMut::new(&mut u.data.0),
         w: MatMut::new(&mut w.data.0),
-        lu: lyapunov::KroneckerLu::new(),
+        lu: &mut lyapunov::KroneckerLu::new(),
     };
     let (f_ref, c_ref) = (MatRef::new(&f.data.0), MatRef::new(&c.data.0));
     assert!(!lyapunov::resolve(c_ref, &mut MatMut::new(&mut x.data.0), &mut work), "nothing factorized yet");
@@ -289,7 +289,7 @@ fn lyapunov_solver_residual() {
         t: MatMut::new(&mut t.data.0),
         u: MatMut::new(&mut u.data.0),
         w: MatMut::new(&mut w.data.0),
-        lu: lyapunov::KroneckerLu::new(),
+        lu: &mut lyapunov::KroneckerLu::new(),
     };
     let r =
         lyapunov::solve(2, MatRef::new(&f.data.0), MatRef::new(&c.data.0), &mut MatMut::new(&mut x.data.0), &mut work);
@@ -504,7 +504,7 @@ fn newton_from(a: &Mat4, s: &Mat4, q: &Mat4, p0: &Mat4) -> (Mat4, Counters) {
     let mut work = NewtonWork {
         res: ResidualWork { sp: MatMut::new(sp), ac: MatMut::new(ac), r: MatMut::new(r) },
         delta: MatMut::new(delta),
-        lyap: LyapunovWork { t: MatMut::new(t), u: MatMut::new(u), w: MatMut::new(w), lu: KroneckerLu::new() },
+        lyap: LyapunovWork { t: MatMut::new(t), u: MatMut::new(u), w: MatMut::new(w), lu: &mut KroneckerLu::new() },
     };
     let mut counters = Counters::default();
     ok(newton::iterate(&eq, &mut MatMut::new(&mut p.data.0), 8, 1e-14, 1e-12, &mut work, &mut counters));
@@ -868,4 +868,76 @@ fn care_weight_inverts_a_badly_conditioned_r_to_double_double() {
     for (tail, x) in low.iter().zip(exact) {
         assert!(tail.abs() <= 1e-23 * x.abs(), "tail {tail:e} of {x:e}");
     }
+}
+
+/// `solve_with` in a workspace poisoned with NaN and reused from solve to solve gives the bits
+/// of fresh solves: no entry of the scratch is read before it is written, and no
+/// factorization carries over — warm and cold paths, the fallback, n = 4 (Kronecker form) and
+/// n = 6 (Bartels–Stewart).
+#[test]
+fn a_kept_workspace_changes_no_result() {
+    fn check<const N: usize>(
+        work: &mut RiccatiWorkspace<N>,
+        a: &SMatrix<f64, N, N>,
+        s: &SMatrix<f64, N, N>,
+        q: &SMatrix<f64, N, N>,
+        warm: Option<&SMatrix<f64, N, N>>,
+    ) -> usize {
+        let settings = RiccatiSettings { spectra: false, ..RiccatiSettings::default() };
+        work.0.fill(f64::NAN);
+        let kept = solve_with(work, a, s, q, warm, &settings);
+        let fresh = match warm {
+            Some(p) => solve_warm(a, s, q, p, &settings),
+            None => solve(a, s, q, &settings),
+        };
+        match (kept, fresh) {
+            (Ok(k), Ok(f)) => {
+                assert!(k.p.iter().zip(f.p.iter()).all(|(x, y)| x.to_bits() == y.to_bits()));
+                assert_eq!(format!("{:?}", k.report), format!("{:?}", f.report));
+                1
+            }
+            (k, f) => {
+                assert_eq!(format!("{:?}", k.err()), format!("{:?}", f.err()));
+                0
+            }
+        }
+    }
+    let q = Mat4::from_diagonal(&Vec4::new(100.0, 1.0, 100.0, 1.0));
+    let l = Mat4::identity();
+    let mut work4 = RiccatiWorkspace::<4>::new();
+    let mut solved = 0;
+    let mut previous: Option<Mat4> = None;
+    for k in 0..40 {
+        let t = k as f64 * 0.025;
+        let w = 2.0 * core::f64::consts::PI;
+        let x = Vec4::new(
+            0.4 * (w * t).sin(),
+            0.4 * w * (w * t).cos(),
+            0.6 * (1.0 - (w * t).cos()),
+            0.6 * w * (w * t).sin(),
+        );
+        let (a, b) = exo_linearization(&x);
+        let s = ok(hinf_weight(&b, 0.01, 5.0, &l));
+        solved += check(&mut work4, &a, &s, &q, None);
+        solved += check(&mut work4, &a, &s, &q, previous.as_ref());
+        // A warm start that Newton cannot use: the fallback to Schur.
+        solved += check(&mut work4, &a, &s, &q, Some(&(-Mat4::identity() * 1e3)));
+        previous = Some(ok(solve(&a, &s, &q, &RiccatiSettings::default())).p);
+    }
+    assert_eq!(solved, 120);
+    let mut rng = Lcg(5);
+    let mut work6 = RiccatiWorkspace::<6>::new();
+    let mut solved6 = 0;
+    for trial in 0..60 {
+        let a: SMatrix<f64, 6, 6> = rng.matrix(1.0 + (trial % 3) as f64);
+        let b: SMatrix<f64, 6, 2> = rng.matrix(1.0);
+        let q = SMatrix::<f64, 6, 6>::identity();
+        let s = b * b.transpose() * 2.0 - SMatrix::<f64, 6, 6>::identity() * if trial % 2 == 0 { 0.0 } else { 0.05 };
+        solved6 += check(&mut work6, &a, &s, &q, None);
+        if let Ok(cold) = solve(&a, &s, &q, &RiccatiSettings::default()) {
+            let near = cold.p * (1.0 + 1e-6);
+            solved6 += check(&mut work6, &a, &s, &q, Some(&near));
+        }
+    }
+    assert!(solved6 > 80, "only {solved6} solved at n = 6");
 }
