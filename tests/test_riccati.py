@@ -780,6 +780,11 @@ def test_bad_arguments_raise_specific_errors():
         exohinf.care(A, B, Q, np.zeros((2, 2)))
     with pytest.raises(exohinf.InputError, match="R must be symmetric"):
         exohinf.care(A, B, Q, [[1.0, 2.0], [0.0, 1.0]])
+    # S = B R⁻¹ Bᵀ = 2e-300, one of its terms lost to underflow in double (it came out halved).
+    with pytest.raises(exohinf.InputError, match="underflows"):
+        exohinf.care([[-1.0]], [[1e300, 1e-300]], [[1.0]], [[-1.0, 1e300], [1e300, 0.0]])
+    with pytest.raises(exohinf.InputError, match="overflows"):
+        exohinf.care([[-1.0]], [[1e200]], [[1.0]], [[1.0]])
     with pytest.raises(exohinf.InputError, match="R: expected shape"):
         exohinf.care(A, B, Q, np.eye(3))
     with pytest.raises(exohinf.InputError, match="order"):

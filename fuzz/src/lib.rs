@@ -291,7 +291,8 @@ fn check_care<const N: usize>(
 ) {
     // `care_weight_dyn` forms S in double: with entries of B and R more than 1e100 apart, products
     // of them under- or overflow (B = [1e300, 1e-300], R⁻¹ = [[0, 1e-300], [1e-300, 0]]: one term
-    // of S underflowed and S came out halved). Such data are not checked here.
+    // of S underflowed, and S came out halved until such data were refused). The contract
+    // below has no exact S to compare with, so such data are not checked here.
     let magnitudes = b.iter().chain(r.iter()).filter(|v| **v != 0.0).map(|v| v.abs());
     let (smallest, largest) = magnitudes.fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
     if largest > 1e100 * smallest {
@@ -309,7 +310,10 @@ fn check_care<const N: usize>(
             let eig = SymmetricEigen::new(*r).eigenvalues.abs();
             let (lo, hi) = (eig.min(), eig.max());
             let out_of_range = eig.iter().any(|v| !v.is_finite()) || lo <= 1e-300 || hi >= 1e300;
-            let refusable = out_of_range || lo <= 1e-13 * hi;
+            // S = B R⁻¹ Bᵀ overflows: up to ‖B‖² ‖R⁻¹‖ (with a margin for the estimate).
+            let big_b = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let overflows = what.contains("overflows") && big_b * big_b / lo >= 1e300;
+            let refusable = out_of_range || lo <= 1e-13 * hi || overflows;
             return assert!(inputs_finite && refusable, "care_weight_dyn: {what} for R with |eigenvalues| {eig:?}");
         }
         Err(e) => panic!("care_weight_dyn returned {e:?}"),

@@ -878,7 +878,9 @@ pub fn hinf_weight_dyn(
 /// factored S, [`FactorWeights::Symmetric`]), n ≤ [`MAX_DYN_ORDER`], m ≤ [`MAX_DYN_INPUTS`].
 /// S is formed from the rounded R⁻¹, so that it is the rounding of B R⁻¹ Bᵀ even for a badly
 /// conditioned R (Gaussian elimination alone leaves R⁻¹ ≈ κ(R)ε off). A singular R (a zero
-/// pivot, or a reciprocal 1-norm condition number below 1e-14) is `InvalidArgument`.
+/// pivot, or a reciprocal 1-norm condition number below 1e-14) is `InvalidArgument`, and so
+/// are B and R whose products over- or underflow in forming S (an underflow whose loss could
+/// exceed S's rounding, see [`UNDERFLOW_ERROR`]).
 pub fn care_weight_dyn(
     n: usize,
     m: usize,
@@ -913,6 +915,23 @@ pub fn care_weight_dyn(
 const FEW_INPUTS: usize = 4;
 
 /// [`care_weight_dyn`] for validated data, m ≤ CAP; `out` = (S, R⁻¹, its tails).
+/// The absolute error of a product of two nonzero doubles that falls below the normal range
+/// is at most the spacing of the subnormal numbers, 2⁻¹⁰⁷⁴: a loss that a large factor
+/// afterwards can raise above the rounding of S (B = [1e300, 1e-300], R⁻¹ = [[0, 1e-300],
+/// [1e-300, 0]]: one term of S underflowed, and S came out halved). [`care_weight_dyn`]
+/// refuses data where the bound of that loss exceeds ε|B||R⁻¹||B|ᵀ (plus one subnormal
+/// spacing: entries below the double range are rounded, not refused).
+const UNDERFLOW_ERROR: f64 = f64::from_bits(1);
+
+/// [`UNDERFLOW_ERROR`] for a product x·y of nonzero factors below the normal range, else 0.
+fn lost_in_product(x: f64, y: f64) -> f64 {
+    if x != 0.0 && y != 0.0 && (x * y).abs() < f64::MIN_POSITIVE {
+        UNDERFLOW_ERROR
+    } else {
+        0.0
+    }
+}
+
 fn care_weight_in<const CAP: usize>(
     n: usize,
     m: usize,
@@ -947,20 +966,39 @@ fn care_weight_in<const CAP: usize>(
             r_inverse_low[i + j * m] = low[col][row];
         }
     }
-    // S = B (R⁻¹ Bᵀ), symmetrized.
+    // S = B (R⁻¹ Bᵀ), symmetrized, with a bound of what products below the normal range lost
+    // (`lost_*`, see `UNDERFLOW_ERROR`) and the magnitude |B||R⁻¹||B|ᵀ of S's own rounding.
     let mut y = [[0.0f64; CAP]; MAX_DYN_ORDER];
-    for (j, column) in y.iter_mut().enumerate().take(n) {
-        for (c, v) in column.iter_mut().enumerate().take(m) {
+    let mut y_abs = [[0.0f64; CAP]; MAX_DYN_ORDER];
+    let mut y_lost = [[0.0f64; CAP]; MAX_DYN_ORDER];
+    for j in 0..n {
+        for c in 0..m {
             for d in 0..m {
-                *v += r_inverse[c + d * m] * b[j + d * n];
+                let (w, bj) = (r_inverse[c + d * m], b[j + d * n]);
+                y[j][c] += w * bj;
+                y_abs[j][c] += (w * bj).abs();
+                // A subnormal entry of R⁻¹ is itself up to 2⁻¹⁰⁷⁴ off.
+                let w_lost = if w != 0.0 && w.abs() < f64::MIN_POSITIVE { bj.abs() * UNDERFLOW_ERROR } else { 0.0 };
+                y_lost[j][c] += lost_in_product(w, bj) + w_lost;
             }
         }
     }
     for j in 0..n {
         for i in 0..n {
-            let mut v = 0.0;
+            let (mut v, mut magnitude, mut lost) = (0.0, 0.0, 0.0);
             for c in 0..m {
-                v += b[i + c * n] * y[j][c];
+                let bi = b[i + c * n];
+                v += bi * y[j][c];
+                magnitude += bi.abs() * y_abs[j][c];
+                lost += bi.abs() * y_lost[j][c] + lost_in_product(bi, y[j][c]);
+            }
+            if !v.is_finite() {
+                return Err(RiccatiError::InvalidArgument { what: "S = B R⁻¹ Bᵀ overflows" });
+            }
+            if lost > f64::EPSILON * magnitude + UNDERFLOW_ERROR {
+                return Err(RiccatiError::InvalidArgument {
+                    what: "S = B R⁻¹ Bᵀ underflows in double precision (B or R too badly scaled)",
+                });
             }
             s[i + j * n] = v;
         }

@@ -941,3 +941,30 @@ fn a_kept_workspace_changes_no_result() {
     }
     assert!(solved6 > 80, "only {solved6} solved at n = 6");
 }
+
+/// `care_weight_dyn` refuses B and R whose products over- or underflow where that changes S,
+/// and rounds entries of S below the double range where it does not.
+#[test]
+fn care_weight_refuses_products_out_of_range() {
+    let weight = |n: usize, b: &[f64], r: &[f64]| {
+        let (mut s, mut inverse, mut low) = ([0.0f64; 4], [0.0f64; 4], [0.0f64; 4]);
+        care_weight_dyn(n, b.len() / n, b, r, &mut s, &mut inverse, &mut low).map(|()| s)
+    };
+    // B R⁻¹ Bᵀ = 2e-300 (B a 1×2 row): R⁻¹ Bᵀ = [1e-300·1e-300, 1] loses its first entry to
+    // underflow, which B's 1e300 then multiplies; the double result was 1e-300.
+    let r = [-1.0, 1e300, 1e300, 0.0];
+    let refused = weight(1, &[1e300, 1e-300], &r);
+    assert!(
+        matches!(refused, Err(RiccatiError::InvalidArgument { what }) if what.contains("underflows")),
+        "{refused:?}"
+    );
+    // Underflow below the range of S itself: S = [[1e-200, 1e-400], [1e-400, 1e-600]] rounds to
+    // [[1e-200, 0], [0, 0]], which is what it is.
+    let s = ok(weight(2, &[1.0, 1e-200], &[1e200]));
+    assert_eq!(s, [1e-200, 0.0, 0.0, 0.0]);
+    // Overflow: S = 1e400.
+    let over = weight(1, &[1e200], &[1.0]);
+    assert!(matches!(over, Err(RiccatiError::InvalidArgument { what }) if what.contains("overflows")), "{over:?}");
+    // Well-scaled data are formed as before: B = [1, 2], R = diag(2, 4) gives 1/2 + 4/4.
+    assert_eq!(ok(weight(1, &[1.0, 2.0], &[2.0, 0.0, 0.0, 4.0]))[0], 1.5);
+}
