@@ -60,21 +60,22 @@ pub(crate) struct LyapunovWork<'a, const LD: usize> {
 
 /// The eliminated symmetric Kronecker system of the last F (n ≤ 4): U in the upper triangle
 /// of the rows `k` (below it, and in the right-hand side's entry `KDIM`, scratch), the
-/// multipliers of pivot step c in `mult[c]` (zero outside the rows below the pivot), the row
-/// interchanges in `piv`, the pivots' reciprocals in `inv_pivot`; `dim` 0 until a
+/// multipliers below the diagonal of the rows `lower` (row r's multiplier of pivot step c in
+/// `lower[r][c]`, interchanged with the rows as LAPACK's `dgetrf` does), the original index of
+/// each final row in `order`, the pivots' reciprocals in `inv_pivot`; `dim` 0 until a
 /// factorization succeeded.
 #[derive(Clone)]
 pub(crate) struct KroneckerLu {
     k: [[f64; ROW]; KDIM],
-    mult: [[f64; KDIM]; KDIM],
-    piv: [usize; KDIM],
+    lower: [[f64; KDIM]; KDIM],
+    order: [usize; KDIM],
     inv_pivot: [f64; KDIM],
     dim: usize,
 }
 
 impl KroneckerLu {
     pub(crate) fn new() -> Self {
-        Self { k: [[0.0; ROW]; KDIM], mult: [[0.0; KDIM]; KDIM], piv: [0; KDIM], inv_pivot: [0.0; KDIM], dim: 0 }
+        Self { k: [[0.0; ROW]; KDIM], lower: [[0.0; KDIM]; KDIM], order: [0; KDIM], inv_pivot: [0.0; KDIM], dim: 0 }
     }
 
     /// Every entry set to `value`, the factorization invalidated (tests of kept workspaces).
@@ -82,8 +83,8 @@ impl KroneckerLu {
     pub(crate) fn fill(&mut self, value: f64) {
         *self = Self {
             k: [[value; ROW]; KDIM],
-            mult: [[value; KDIM]; KDIM],
-            piv: [0; KDIM],
+            lower: [[value; KDIM]; KDIM],
+            order: [0; KDIM],
             inv_pivot: [value; KDIM],
             dim: 0,
         };
@@ -222,7 +223,8 @@ fn kronecker<const LD: usize>(
 ) -> Result<(), LyapunovError> {
     let n = LD.min(KRONECKER_MAX_ORDER);
     let dim = kronecker_dim::<LD>();
-    let KroneckerLu { k, mult, piv, inv_pivot, .. } = lu;
+    let KroneckerLu { k, lower, order, inv_pivot, .. } = lu;
+    *order = core::array::from_fn(|i| i);
     equations::<0, LD>(f, c, k);
     equations::<1, LD>(f, c, k);
     equations::<2, LD>(f, c, k);
@@ -239,7 +241,7 @@ fn kronecker<const LD: usize>(
     let tiny = f64::EPSILON * f64::EPSILON * 4.0 * big * dim as f64;
     // One elimination step per pivot column, the column index a constant of each call so that
     // the short inner loops are fully unrolled (they were dominated by loop control).
-    let mut lu_step = Elimination { k, mult, piv, inv_pivot, dim, tiny };
+    let mut lu_step = Elimination { k, lower, order, inv_pivot, dim, tiny };
     lu_step.eliminate::<0>()?;
     lu_step.eliminate::<1>()?;
     lu_step.eliminate::<2>()?;
@@ -329,18 +331,19 @@ pub(crate) fn resolve<const LD: usize>(
             b[packed(i, j)] = c[(i, j)];
         }
     }
-    // The row interchanges and eliminations in the order `eliminate` applied them (in pairs of
-    // rows as there: the rows from `col & !1` to `col` put back, those from `dim` on unread).
+    // The interchanges all at once (each row where the elimination left it), then the
+    // eliminations in the order `eliminate` applied them: each row meets the same operations
+    // as there, so the result has the bits of a fresh solve. In registers, with every index a
+    // constant: the interchanges one by one went through memory on the chain of dependent
+    // operations.
+    let mut y: [f64; KDIM] = core::array::from_fn(|i| b[lu.order[i].min(KDIM - 1)]);
     for col in 0..dim {
-        b.swap(col, lu.piv[col].min(KDIM - 1));
-        let start = col & !1;
-        let kept = (b[start], b[col]);
-        for r in start..((dim + 1) & !1) {
-            b[r] -= lu.mult[col][r] * kept.1;
+        let pivot = y[col];
+        for r in col + 1..dim {
+            y[r] -= lu.lower[r][col] * pivot;
         }
-        (b[start], b[col]) = kept;
     }
-    back_substitute(lu, b, x);
+    back_substitute(lu, y, x);
     true
 }
 
@@ -348,20 +351,20 @@ pub(crate) fn resolve<const LD: usize>(
 /// [`KroneckerLu`], its order, and the smallest pivot accepted.
 struct Elimination<'a> {
     k: &'a mut [[f64; ROW]; KDIM],
-    mult: &'a mut [[f64; KDIM]; KDIM],
-    piv: &'a mut [usize; KDIM],
+    lower: &'a mut [[f64; KDIM]; KDIM],
+    order: &'a mut [usize; KDIM],
     inv_pivot: &'a mut [f64; KDIM],
     dim: usize,
     tiny: f64,
 }
 
 impl Elimination<'_> {
-    /// Gaussian elimination with partial pivoting on pivot column `COL`, the pivot row into
-    /// `piv[COL]`, the multipliers into `mult[COL]`; nothing when COL ≥ dim.
+    /// Gaussian elimination with partial pivoting on pivot column `COL`, the interchange into
+    /// `order` and `lower`, the multipliers into `lower`'s column COL; nothing when COL ≥ dim.
     ///
     /// The rows below the pivot are updated from the even column `COL & !1` to the end of the
     /// storage, so that the update runs in aligned pairs: the one or two columns it covers at
-    /// or left of the pivot column are scratch from here on (their multipliers are in `mult`).
+    /// or left of the pivot column are scratch from here on (their multipliers are in `lower`).
     #[inline(always)]
     #[allow(clippy::needless_range_loop)] // index loops with constant bounds: these unroll, iterators did not
     fn eliminate<const COL: usize>(&mut self) -> Result<(), LyapunovError> {
@@ -381,24 +384,23 @@ impl Elimination<'_> {
         if !(best > self.tiny) {
             return Err(LyapunovError::Singular);
         }
-        self.piv[COL] = row;
-        k.swap(COL, row.min(KDIM - 1));
+        let row = row.min(KDIM - 1);
+        k.swap(COL, row);
+        self.lower.swap(COL, row);
+        self.order.swap(COL, row);
         let (above, below) = k.split_at_mut(COL + 1);
         let Some(pivot_row) = above.last() else { return Err(LyapunovError::Singular) };
         let inv = 1.0 / pivot_row[COL];
         self.inv_pivot[COL] = inv;
-        let mut m = [0.0f64; KDIM];
-        for r in COL + 1..dim {
-            m[r] = below[r - COL - 1][COL] * inv;
-        }
         let start = COL & !1;
         for r in COL + 1..dim {
-            let (update, factor) = (&mut below[r - COL - 1], m[r]);
+            let update = &mut below[r - COL - 1];
+            let factor = update[COL] * inv;
+            self.lower[r][COL] = factor;
             for c in start..ROW {
                 update[c] -= factor * pivot_row[c];
             }
         }
-        self.mult[COL] = m;
         Ok(())
     }
 }
