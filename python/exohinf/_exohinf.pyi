@@ -500,9 +500,10 @@ def care(A: npt.ArrayLike, B: npt.ArrayLike, Q: npt.ArrayLike, R: npt.ArrayLike)
     """Stabilizing solution of AᵀP + PA − P B R⁻¹ Bᵀ P + Q = 0 (R symmetric invertible, possibly
     indefinite), shape (n, n), 1 ≤ n ≤ 16, B (n, m) with m ≤ 32.
 
-    Raises InputError (shapes, non-finite, Q or R not symmetric, R singular) or
-    RiccatiError(reason in {"NoStabilizingSolution", "IllConditioned", "NoConvergence",
-    "SolutionOutOfRange"}). Data of any magnitude are solved in an exactly scaled frame. The
+    Raises InputError (shapes, non-finite, Q or R not symmetric, R singular, B R⁻¹ Bᵀ over- or
+    underflowing in double) or RiccatiError(reason in {"NoStabilizingSolution", "IllConditioned",
+    "NoConvergence", "SolutionOutOfRange"}). A, S and Q of any magnitude are solved in an exactly
+    scaled frame. The
     Newton refinement corrects the residual of S = B R⁻¹ Bᵀ in factored form, in double-double
     with R⁻¹ itself refined to double-double: P solves the equation of the data given, not of S
     rounded to double (for κ(R) up to 1e10, within 1.3e-13 of the exact solution in

@@ -72,17 +72,18 @@
 //! engine `solver::solve::<NS, MS>` is instantiated for one exact order NS = n (MS = 2n for the
 //! Hamiltonian), so every loop bound is a constant:
 //!
-//! - the fixed-size entries ([`solve`], [`solve_warm`], [`solve_hinf`], [`rho_min`]) take
-//!   nalgebra `SMatrix<f64, N, N>` and pick the instantiation for N by a `match N` on the
-//!   constant (one arm survives compilation; stable Rust cannot write `2 * N` in a generic
-//!   array length, the match can name it); their storage is nalgebra's own column arrays, used
-//!   in place;
+//! - the fixed-size entries ([`solve`], [`solve_warm`], [`solve_with`], [`solve_hinf`],
+//!   [`rho_min`]) take nalgebra `SMatrix<f64, N, N>` and pick the instantiation for N by a
+//!   `match N` on the constant (one arm survives compilation; stable Rust cannot write `2 * N`
+//!   in a generic array length, the match can name it); their storage is nalgebra's own column
+//!   arrays, used in place, and their scratch a [`RiccatiWorkspace`], fresh per call or (with
+//!   [`solve_with`]) the caller's;
 //! - the dynamic entries ([`solve_dyn`], [`care_weight_dyn`], [`rho_min_dyn`], for Python's
 //!   `care` up to n = [`MAX_DYN_ORDER`] = 16) dispatch the runtime n to the *same* 16
 //!   instantiations.
 //!
 //! So there is exactly one algorithm, the core never allocates (all storage is stack arrays of
-//! the exact size: 2.2 KiB at n = 4), and the n = 4 controller path is the same machine code as
+//! the exact size: 3 KiB of workspace at n = 4, and the cold path's Hamiltonian), and the n = 4 controller path is the same machine code as
 //! Python's `care` at n = 4. Generic nalgebra `Dim` code was the alternative, but `Dyn` storage
 //! needs `alloc`, and runtime-strided slices (the first version) ran 2–3× slower at n = 4.
 //!
@@ -880,7 +881,7 @@ pub fn hinf_weight_dyn(
 /// conditioned R (Gaussian elimination alone leaves R⁻¹ ≈ κ(R)ε off). A singular R (a zero
 /// pivot, or a reciprocal 1-norm condition number below 1e-14) is `InvalidArgument`, and so
 /// are B and R whose products over- or underflow in forming S (an underflow whose loss could
-/// exceed S's rounding, see [`UNDERFLOW_ERROR`]).
+/// exceed ε|B||R⁻¹||B|ᵀ, the level of S's own rounding: each such product is up to 2⁻¹⁰⁷⁴ off).
 pub fn care_weight_dyn(
     n: usize,
     m: usize,
