@@ -919,9 +919,10 @@ const FEW_INPUTS: usize = 4;
 /// The absolute error of a product of two nonzero doubles that falls below the normal range
 /// is at most the spacing of the subnormal numbers, 2⁻¹⁰⁷⁴: a loss that a large factor
 /// afterwards can raise above the rounding of S (B = [1e300, 1e-300], R⁻¹ = [[0, 1e-300],
-/// [1e-300, 0]]: one term of S underflowed, and S came out halved). [`care_weight_dyn`]
-/// refuses data where the bound of that loss exceeds ε|B||R⁻¹||B|ᵀ (plus one subnormal
-/// spacing: entries below the double range are rounded, not refused).
+/// [1e-300, 0]]: one term of R⁻¹Bᵀ underflowed, and S came out halved). [`care_weight_dyn`]
+/// refuses data where the bound of that loss, propagated through B, exceeds ε|B||R⁻¹||B|ᵀ
+/// plus one subnormal spacing; entries of S that are themselves below the double range are
+/// rounded, not refused (fuzzing: B ≈ 1e-300, R ≈ 2.5e-265, S ≈ 1e-336 was refused).
 const UNDERFLOW_ERROR: f64 = f64::from_bits(1);
 
 /// [`UNDERFLOW_ERROR`] for a product x·y of nonzero factors below the normal range, else 0.
@@ -986,12 +987,15 @@ fn care_weight_in<const CAP: usize>(
     }
     for j in 0..n {
         for i in 0..n {
+            // Only losses that a factor of B then multiplies count: a product of this last
+            // level that underflows is S's own entry below the double range, rounded as any
+            // result is.
             let (mut v, mut magnitude, mut lost) = (0.0, 0.0, 0.0);
             for c in 0..m {
                 let bi = b[i + c * n];
                 v += bi * y[j][c];
                 magnitude += bi.abs() * y_abs[j][c];
-                lost += bi.abs() * y_lost[j][c] + lost_in_product(bi, y[j][c]);
+                lost += bi.abs() * y_lost[j][c];
             }
             if !v.is_finite() {
                 return Err(RiccatiError::InvalidArgument { what: "S = B R⁻¹ Bᵀ overflows" });

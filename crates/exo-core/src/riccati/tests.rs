@@ -962,6 +962,10 @@ fn care_weight_refuses_products_out_of_range() {
     // [[1e-200, 0], [0, 0]], which is what it is.
     let s = ok(weight(2, &[1.0, 1e-200], &[1e200]));
     assert_eq!(s, [1e-200, 0.0, 0.0, 0.0]);
+    // S = 2·1e-600/2.5e-265 = 8e-336, subnormal, from normal R⁻¹Bᵀ (fuzzing found it refused):
+    // rounded, to within the subnormal spacing per term.
+    let s = ok(weight(1, &[1e-300, 1e-300], &[2.5e-265, 0.0, 0.0, 2.5e-265]));
+    assert!((s[0] - 8e-336).abs() <= 2.0 * f64::from_bits(1), "{:e}", s[0]);
     // Overflow: S = 1e400.
     let over = weight(1, &[1e200], &[1.0]);
     assert!(matches!(over, Err(RiccatiError::InvalidArgument { what }) if what.contains("overflows")), "{over:?}");
