@@ -512,10 +512,11 @@ fn solve_order<const N: usize, const MS: usize>(
     Ok(RiccatiSolution { p, report })
 }
 
-/// The fixed-size entry: the engine instantiated for exactly N (Hamiltonian 2N), chosen at
-/// compile time (`N` is a constant, so only one arm survives), so every kernel runs with
-/// compile-time sizes.
-fn solve_fixed<const N: usize>(
+/// [`solve`] (`warm` `None`) or [`solve_warm`] in the caller's `work`: the same results,
+/// without a fresh workspace per call. The fixed-size entry behind all of them: the engine
+/// instantiated for exactly N (Hamiltonian 2N), chosen at compile time (`N` is a constant, so
+/// only one arm survives), so every kernel runs with compile-time sizes.
+pub fn solve_with<const N: usize>(
     work: &mut RiccatiWorkspace<N>,
     a: &SMatrix<f64, N, N>,
     s: &SMatrix<f64, N, N>,
@@ -553,7 +554,7 @@ pub fn solve<const N: usize>(
     q: &SMatrix<f64, N, N>,
     settings: &RiccatiSettings,
 ) -> Result<RiccatiSolution<N>, RiccatiError> {
-    solve_fixed(&mut RiccatiWorkspace::new(), a, s, q, None, settings)
+    solve_with(&mut RiccatiWorkspace::new(), a, s, q, None, settings)
 }
 
 /// As [`solve`], warm-started from `p_prev` (typically the previous sample's P): Newton's
@@ -565,7 +566,7 @@ pub fn solve_warm<const N: usize>(
     p_prev: &SMatrix<f64, N, N>,
     settings: &RiccatiSettings,
 ) -> Result<RiccatiSolution<N>, RiccatiError> {
-    solve_fixed(&mut RiccatiWorkspace::new(), a, s, q, Some(p_prev), settings)
+    solve_with(&mut RiccatiWorkspace::new(), a, s, q, Some(p_prev), settings)
 }
 
 /// The scratch memory of the fixed-size solves (≈ 3 kB at N = 4), for a caller that solves
@@ -592,19 +593,6 @@ impl<const N: usize> fmt::Debug for RiccatiWorkspace<N> {
     }
 }
 
-/// [`solve`] (`p_prev` `None`) or [`solve_warm`] in the caller's `work`: the same results,
-/// without a fresh workspace per call.
-pub fn solve_with<const N: usize>(
-    work: &mut RiccatiWorkspace<N>,
-    a: &SMatrix<f64, N, N>,
-    s: &SMatrix<f64, N, N>,
-    q: &SMatrix<f64, N, N>,
-    p_prev: Option<&SMatrix<f64, N, N>>,
-    settings: &RiccatiSettings,
-) -> Result<RiccatiSolution<N>, RiccatiError> {
-    solve_fixed(work, a, s, q, p_prev, settings)
-}
-
 /// The H∞ Riccati equation AᵀP + PA + Q − P[(2/r)BBᵀ − ρ⁻²LLᵀ]P = 0: [`hinf_weight`], then
 /// [`solve`] (or [`solve_warm`] when `p_prev` is given).
 #[allow(clippy::too_many_arguments)]
@@ -619,7 +607,7 @@ pub fn solve_hinf<const N: usize, const M: usize, const K: usize>(
     settings: &RiccatiSettings,
 ) -> Result<RiccatiSolution<N>, RiccatiError> {
     let s = hinf_weight(b, r, rho, l)?;
-    solve_fixed(&mut RiccatiWorkspace::new(), a, &s, q, p_prev, settings)
+    solve_with(&mut RiccatiWorkspace::new(), a, &s, q, p_prev, settings)
 }
 
 /// The smallest ρ for which the H∞ equation at (A, B, Q, r, L) has a stabilizing, positive
