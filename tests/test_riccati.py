@@ -762,6 +762,15 @@ def test_bad_arguments_raise_specific_errors():
         exohinf.hinf_care(A, B, Q, 0.01, -1.0)
     with pytest.raises(exohinf.ParameterError, match="rho must be"):
         exohinf.hinf_care(A, B, Q, 0.01, math.inf)
+    # 2/r or 1/rho² out of the double range, and an H∞ weight whose products leave it.
+    with pytest.raises(exohinf.ParameterError, match="r is too small: 2/r overflows"):
+        exohinf.hinf_care(A, B, Q, 1e-309, 5.0)
+    with pytest.raises(exohinf.ParameterError, match="rho is too small"):
+        exohinf.hinf_care(A, B, Q, 0.01, 1e-160)
+    with pytest.raises(exohinf.InputError, match="overflows"):
+        exohinf.hinf_care(A, B * 1e200, Q, 0.01, 5.0)
+    with pytest.raises(exohinf.InputError, match="underflows"):
+        exohinf.hinf_care(-np.eye(2), [[1e100], [1e-300]], np.eye(2), 1e10, 5.0)
     with pytest.raises(exohinf.InputError, match="B: expected shape"):
         exohinf.hinf_care(A, B[:3], Q, 0.01, 5.0)
     with pytest.raises(exohinf.InputError, match="A: expected shape"):

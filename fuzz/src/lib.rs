@@ -342,6 +342,24 @@ fn check_care<const N: usize>(
     }
 }
 
+/// Whether `hinf_weight` may refuse finite (B, r, ρ, L) with `InvalidArgument`: r or ρ not > 0,
+/// 2/r or 1/ρ² out of the double range ...
+fn weight_scalars_refused(r: f64, rho: f64) -> bool {
+    r <= 0.0 || rho <= 0.0 || !(2.0 / r).is_finite() || rho * rho < f64::MIN_POSITIVE
+}
+
+/// ... or a product of the weight's formation (2/r)·b_i·b_j, ρ⁻²·l_i·l_j over- or underflowing:
+/// S near the top of the range, or a nonzero factor (2/r)·b_i, ρ⁻²·l_i below the normal range.
+fn weight_refusable<const N: usize>(b: &SMatrix<f64, N, 2>, r: f64, rho: f64, l: &SMatrix<f64, N, N>) -> bool {
+    if weight_scalars_refused(r, rho) {
+        return true;
+    }
+    let (wb, wl) = (2.0 / r, 1.0 / (rho * rho));
+    let big = |w: f64, m: &[f64]| m.iter().any(|&x| m.iter().any(|&y| (w * x * y).abs() >= 1e300 / m.len() as f64));
+    let low = |w: f64, m: &[f64]| m.iter().any(|&x| x != 0.0 && (w * x).abs() < f64::MIN_POSITIVE);
+    big(wb, b.as_slice()) || big(wl, l.as_slice()) || low(wb, b.as_slice()) || low(wl, l.as_slice())
+}
+
 /// Runs every entry on the data of order N and checks the contract.
 fn run<const N: usize>(bytes: &mut Bytes<'_>) {
     let (settings, valid) = settings(bytes.byte());
@@ -367,10 +385,7 @@ fn run<const N: usize>(bytes: &mut Bytes<'_>) {
                 match e {
                     RiccatiError::NonFiniteInput => assert!(!inputs_finite, "NonFiniteInput from finite B, r, rho, L"),
                     RiccatiError::InvalidArgument { .. } => {
-                        assert!(
-                            r.is_finite() && rho.is_finite() && (r <= 0.0 || rho <= 0.0),
-                            "InvalidArgument {e:?} for r = {r}, rho = {rho}"
-                        )
+                        assert!(inputs_finite && weight_refusable(&b, r, rho, &l), "{e:?} for r = {r}, rho = {rho}")
                     }
                     other => panic!("hinf_weight returned {other:?}"),
                 }
@@ -443,16 +458,16 @@ fn run<const N: usize>(bytes: &mut Bytes<'_>) {
                     let at = riccati::solve_hinf(&a, &b, &q, r, found.rho, &l, None, &settings);
                     assert!(at.is_ok(), "rho_min returned {found:?} but the solve there gives {at:?}");
                 }
-                Err(RiccatiError::NonFiniteInput) => {
-                    // Legitimate when S overflows at the smallest ρ the search may try.
-                    let smallest = hinf_weight(&b, r, 2f64.powi(-(search.max_expansions as i32)), &l);
-                    assert!(
-                        !data_finite || !smallest.is_ok_and(|s| finite(&s)),
-                        "rho_min: NonFiniteInput for finite data"
-                    );
-                }
+                Err(RiccatiError::NonFiniteInput) => assert!(!data_finite, "rho_min: NonFiniteInput for finite data"),
                 Err(RiccatiError::InvalidArgument { what }) => {
-                    assert!(r <= 0.0 || r.is_nan(), "InvalidArgument {what} for r = {r}")
+                    // Legitimate for a bad r, or where the weight is refused at either end of
+                    // the range of ρ the search may try (S overflows as ρ → 0; ρ⁻²L may
+                    // underflow as ρ grows).
+                    let ends = [-1, 1].map(|sign| 2f64.powi(sign * search.max_expansions as i32));
+                    assert!(
+                        weight_scalars_refused(r, 1.0) || ends.iter().any(|&rho| hinf_weight(&b, r, rho, &l).is_err()),
+                        "rho_min: InvalidArgument {what} for r = {r}"
+                    )
                 }
                 Err(_) => {}
             }

@@ -524,7 +524,8 @@ def hinf_care(
     shape (n, n). With warm_start (the previous sample's P): Newton's method, falling back to the
     ordered Schur method. The Newton steps correct the residual of S in factored form (exact in
     double-double): P solves the equation of the data given, not of S rounded to double. Raises
-    ParameterError (r, rho), InputError, or RiccatiError with reason
+    ParameterError (r, rho not finite and > 0, or 2/r, 1/rho² out of the double range),
+    InputError (also for B, L whose products over- or underflow in S), or RiccatiError with reason
     "NoStabilizingSolution", "NotPositiveDefinite", "IllConditioned", "NoConvergence" (the
     message gives rho_min when rho is below it) or "SolutionOutOfRange".
     """

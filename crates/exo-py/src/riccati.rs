@@ -256,6 +256,10 @@ fn check_scalar(name: &str, v: f64) -> PyResult<()> {
 fn to_py(e: RiccatiError, hint: &str) -> PyErr {
     match e {
         RiccatiError::NonFiniteInput => error(Kind::Input, e.to_string()),
+        // The weight's scalars out of range ("r is too small…", "rho is too small…").
+        RiccatiError::InvalidArgument { what } if what.starts_with("r ") || what.starts_with("rho ") => {
+            error(Kind::Parameter, what.to_string())
+        }
         RiccatiError::InvalidArgument { what } => error(Kind::Input, what.to_string()),
         other => riccati_error(format!("{other}{hint}"), other.name()),
     }

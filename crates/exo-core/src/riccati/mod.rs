@@ -451,8 +451,113 @@ fn check_weight_scalars(r: f64, rho: f64) -> Result<(), RiccatiError> {
     Ok(())
 }
 
+/// The scalars (2/r, ρ⁻²) of the H∞ weight, for r and ρ finite and > 0 whose 2/r is finite
+/// (r ≥ 2/f64::MAX ≈ 1.1e-308) and whose ρ² is a normal number (ρ ≥ 1.5e-154: below, ρ⁻²
+/// overflows or comes from a ρ² that kept fewer than 53 bits). A huge ρ gives ρ⁻² = 0, the
+/// LQR limit.
+fn weight_scalars(r: f64, rho: f64) -> Result<(f64, f64), RiccatiError> {
+    check_weight_scalars(r, rho)?;
+    let control = 2.0 / r;
+    if !control.is_finite() {
+        return Err(RiccatiError::InvalidArgument { what: "r is too small: 2/r overflows" });
+    }
+    let rho2 = rho * rho;
+    if !(rho2 >= f64::MIN_POSITIVE) {
+        return Err(RiccatiError::InvalidArgument { what: "rho is too small: 1/rho² is out of the double range" });
+    }
+    Ok((control, 1.0 / rho2))
+}
+
+/// What [`hinf_weight`] and [`hinf_weight_dyn`] report for B, L, r and ρ whose products leave
+/// the double range where that changes S (see [`WeightEntry::check`]).
+const WEIGHT_OVERFLOWS: RiccatiError =
+    RiccatiError::InvalidArgument { what: "S = (2/r) B Bᵀ − ρ⁻² L Lᵀ overflows" };
+const WEIGHT_UNDERFLOWS: RiccatiError = RiccatiError::InvalidArgument {
+    what: "S = (2/r) B Bᵀ − ρ⁻² L Lᵀ underflows in double precision (B, L, r or rho too badly scaled)",
+};
+
+/// One entry of w·X Xᵀ, formed as Σ_c (w·x_ic)·x_jc — the order of every H∞ weight, so that
+/// the fixed-size and the dynamic entries agree bit for bit — with the magnitude
+/// Σ_c |w x_ic x_jc| of its rounding and the bound of what the products w·x_ic below the
+/// normal range lost there ([`UNDERFLOW_ERROR`] each, times |x_jc|; a last product below the
+/// range is the entry's own rounding).
+#[derive(Clone, Copy, Default)]
+struct WeightEntry {
+    value: f64,
+    magnitude: f64,
+    lost: f64,
+}
+
+impl WeightEntry {
+    /// From the pairs (x_ic, x_jc), c = 1..k, and `low` = [`any_low`] of w and X: only then
+    /// are the losses and the magnitude summed (never on sane data: the controller forms this
+    /// weight at every sample); otherwise nothing was lost and |value| stands for the magnitude.
+    #[inline(always)]
+    fn gram(w: f64, low: bool, pairs: impl Iterator<Item = (f64, f64)> + Clone) -> Self {
+        let mut e = Self::default();
+        for (xi, xj) in pairs.clone() {
+            e.value += w * xi * xj;
+        }
+        e.magnitude = e.value.abs();
+        if low {
+            e.magnitude = 0.0;
+            for (xi, xj) in pairs {
+                e.magnitude += (w * xi * xj).abs();
+                e.lost += lost_in_product(w, xi) * xj.abs();
+            }
+        }
+        e
+    }
+
+    /// The entry of S = control − disturbance, refused where it overflows or where the
+    /// underflow losses exceed its rounding level ε·magnitude (plus one subnormal spacing).
+    #[inline(always)]
+    fn check(control: Self, disturbance: Self) -> Result<f64, RiccatiError> {
+        let v = control.value - disturbance.value;
+        if !v.is_finite() {
+            return Err(WEIGHT_OVERFLOWS);
+        }
+        let lost = control.lost + disturbance.lost;
+        if lost > 0.0 && lost > f64::EPSILON * (control.magnitude + disturbance.magnitude) + UNDERFLOW_ERROR {
+            return Err(WEIGHT_UNDERFLOWS);
+        }
+        Ok(v)
+    }
+}
+
+/// Whether some product w·x of nonzero factors falls below the normal range (see
+/// [`WeightEntry::gram`]).
+#[inline(always)]
+fn any_low(w: f64, x: impl Iterator<Item = f64>) -> bool {
+    let mut low = false;
+    for v in x {
+        low |= lost_in_product(w, v) > 0.0;
+    }
+    low
+}
+
+/// w·X Xᵀ for the N×K X (the lower triangle, mirrored), checked as S's entries are.
+fn scaled_gram<const N: usize, const K: usize>(
+    x: &SMatrix<f64, N, K>,
+    w: f64,
+    out: &mut SMatrix<f64, N, N>,
+    mut combine: impl FnMut(usize, usize, WeightEntry) -> Result<f64, RiccatiError>,
+) -> Result<(), RiccatiError> {
+    let low = any_low(w, x.iter().copied());
+    for j in 0..N {
+        for i in j..N {
+            let v = combine(i, j, WeightEntry::gram(w, low, (0..K).map(|c| (x[(i, c)], x[(j, c)]))))?;
+            out[(i, j)] = v;
+            out[(j, i)] = v;
+        }
+    }
+    Ok(())
+}
+
 /// The H∞ weight S = (2/r) B Bᵀ − (1/ρ²) L Lᵀ (symmetric, typically indefinite).
-/// `r` and `rho` must be finite and > 0; B and L finite.
+/// `r` and `rho` must be finite and > 0, with 2/r finite (r ≥ 1.1e-308) and ρ ≥ 1.5e-154 (ρ²
+/// a normal number); B and L finite, and S within the double range (`InvalidArgument`
+/// otherwise, as for products below the range that would change S by more than its rounding).
 pub fn hinf_weight<const N: usize, const M: usize, const K: usize>(
     b: &SMatrix<f64, N, M>,
     r: f64,
@@ -469,26 +574,34 @@ pub fn disturbance_weight<const N: usize, const K: usize>(
     rho: f64,
     l: &SMatrix<f64, N, K>,
 ) -> Result<SMatrix<f64, N, N>, RiccatiError> {
-    check_weight_scalars(1.0, rho)?;
+    let (_, w) = weight_scalars(1.0, rho)?;
     if !l.iter().all(|v| v.is_finite()) {
         return Err(RiccatiError::NonFiniteInput);
     }
-    Ok(l * l.transpose() * (1.0 / (rho * rho)))
+    let mut d = SMatrix::zeros();
+    scaled_gram(l, w, &mut d, |_, _, e| WeightEntry::check(e, WeightEntry::default()))?;
+    Ok(d)
 }
 
-/// S = (2/r) B Bᵀ − D, symmetrized, for D = [`disturbance_weight`]`(ρ, L)`: the same bits as
-/// [`hinf_weight`]. `r` must be finite and > 0, B finite.
+/// S = (2/r) B Bᵀ − D for D = [`disturbance_weight`]`(ρ, L)`: the same bits as
+/// [`hinf_weight`] and [`hinf_weight_dyn`]. `r` must be finite and > 0, B finite.
 pub fn hinf_weight_with<const N: usize, const M: usize>(
     b: &SMatrix<f64, N, M>,
     r: f64,
     disturbance: &SMatrix<f64, N, N>,
 ) -> Result<SMatrix<f64, N, N>, RiccatiError> {
-    check_weight_scalars(r, 1.0)?;
+    let (w, _) = weight_scalars(r, 1.0)?;
     if !b.iter().all(|v| v.is_finite()) {
         return Err(RiccatiError::NonFiniteInput);
     }
-    let s = b * b.transpose() * (2.0 / r) - disturbance;
-    Ok((s + s.transpose()) * 0.5)
+    // D's range was checked where it was formed; here its entries count as their magnitude
+    // (so the refusals are those of `hinf_weight_dyn` unless D's own products were low too).
+    let mut s = SMatrix::zeros();
+    scaled_gram(b, w, &mut s, |i, j, e| {
+        let d = disturbance[(i, j)];
+        WeightEntry::check(e, WeightEntry { value: d, magnitude: d.abs(), lost: 0.0 })
+    })?;
+    Ok(s)
 }
 
 fn solve_order<const N: usize, const MS: usize>(
@@ -624,7 +737,7 @@ pub fn rho_min<const N: usize, const M: usize, const K: usize>(
     settings: &RiccatiSettings,
     search: &RhoSearch,
 ) -> Result<RhoMin, RiccatiError> {
-    check_weight_scalars(r, 1.0)?;
+    weight_scalars(r, 1.0)?;
     let settings = RiccatiSettings { ordering: SchurOrdering::Swaps, ..*settings };
     rho_min_by(|rho| solve_hinf(a, b, q, r, rho, l, None, &settings).map(|_| ()), search)
 }
@@ -809,9 +922,10 @@ pub fn solve_dyn_factored(
     }
 }
 
-/// S = (2/r) B Bᵀ − (1/ρ²) L Lᵀ for column-major B (n×m) and L, into `s` (n×n). L is n×k
-/// column-major (`Some((k, l))`) or the identity (`None`, the paper's choice: then ρ⁻² is
-/// subtracted from the diagonal alone, the same values the identity's zero products give).
+/// S = (2/r) B Bᵀ − (1/ρ²) L Lᵀ for column-major B (n×m) and L, into `s` (n×n): the bits of
+/// [`hinf_weight`], and its errors. L is n×k column-major (`Some((k, l))`) or the identity
+/// (`None`, the paper's choice: then ρ⁻² is subtracted from the diagonal alone, the same
+/// values the identity's zero products give).
 pub fn hinf_weight_dyn(
     n: usize,
     m: usize,
@@ -821,7 +935,7 @@ pub fn hinf_weight_dyn(
     l: Option<(usize, &[f64])>,
     s: &mut [f64],
 ) -> Result<(), RiccatiError> {
-    check_weight_scalars(r, rho)?;
+    let (wb, wl) = weight_scalars(r, rho)?;
     if n == 0 || n > MAX_DYN_ORDER {
         return Err(RiccatiError::InvalidArgument { what: "order must be in 1..=16" });
     }
@@ -838,22 +952,20 @@ pub fn hinf_weight_dyn(
     if !(b.iter().all(|v| v.is_finite()) && l.is_none_or(|l| l.iter().all(|v| v.is_finite()))) {
         return Err(RiccatiError::NonFiniteInput);
     }
-    let (wb, wl) = (2.0 / r, 1.0 / (rho * rho));
+    fn pairs(x: &[f64], n: usize, i: usize, j: usize) -> impl Iterator<Item = (f64, f64)> + Clone + '_ {
+        x.chunks_exact(n).map(move |col| (col[i], col[j]))
+    }
+    let low_b = any_low(wb, b.iter().copied());
+    let low_l = l.map_or_else(|| any_low(wl, [1.0].into_iter()), |l| any_low(wl, l.iter().copied()));
     for j in 0..n {
         for i in j..n {
-            let mut v = 0.0;
-            for col in b.chunks_exact(n) {
-                v += wb * col[i] * col[j];
-            }
-            match l {
-                Some(l) => {
-                    for col in l.chunks_exact(n) {
-                        v -= wl * col[i] * col[j];
-                    }
-                }
-                None if i == j => v -= wl,
-                None => {}
-            }
+            let control = WeightEntry::gram(wb, low_b, pairs(b, n, i, j));
+            let disturbance = match l {
+                Some(l) => WeightEntry::gram(wl, low_l, pairs(l, n, i, j)),
+                None if i == j => WeightEntry::gram(wl, low_l, [(1.0, 1.0)].into_iter()),
+                None => WeightEntry::default(),
+            };
+            let v = WeightEntry::check(control, disturbance)?;
             s[i + j * n] = v;
             s[j + i * n] = v;
         }
@@ -1020,7 +1132,7 @@ pub fn rho_min_dyn(
     settings: &RiccatiSettings,
     search: &RhoSearch,
 ) -> Result<RhoMin, RiccatiError> {
-    check_weight_scalars(r, 1.0)?;
+    weight_scalars(r, 1.0)?;
     let settings = RiccatiSettings { ordering: SchurOrdering::Swaps, ..*settings };
     let mut s = [0.0f64; MAX_DYN_ORDER * MAX_DYN_ORDER];
     let mut p = [0.0f64; MAX_DYN_ORDER * MAX_DYN_ORDER];

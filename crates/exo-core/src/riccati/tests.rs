@@ -571,10 +571,18 @@ fn dynamic_hinf_weight_with_and_without_an_explicit_identity() {
     let general = ok(hinf_weight(&b, r, rho, &l));
     let mut dyn_general = [0.0; 16];
     ok(hinf_weight_dyn(4, 2, b.as_slice(), r, rho, Some((3, l.as_slice())), &mut dyn_general));
-    for (ours, reference) in [(&s, &fixed), (&dyn_general, &general)] {
-        let diff = (SMatrix::<f64, 4, 4>::from_column_slice(ours) - reference).norm();
-        assert!(diff <= 1e-15 * reference.norm(), "{diff:e}");
+    // The fixed-size and the dynamic entries form every entry in the same order: the same bits,
+    // and within rounding of nalgebra's products.
+    let control = b * b.transpose() * (2.0 / r);
+    let wl = 1.0 / (rho * rho);
+    for (ours, reference, exact) in
+        [(&s, &fixed, control - Mat4::identity() * wl), (&dyn_general, &general, control - l * l.transpose() * wl)]
+    {
+        assert!(ours.iter().zip(reference.iter()).all(|(x, y)| x.to_bits() == y.to_bits()));
+        let diff = (SMatrix::<f64, 4, 4>::from_column_slice(ours) - exact).norm();
+        assert!(diff <= 1e-15 * exact.norm(), "{diff:e}");
     }
+    assert!(fixed.iter().zip(fixed.transpose().iter()).all(|(x, y)| x.to_bits() == y.to_bits()));
     // The controller's split: the disturbance part formed once, the rest per sample.
     let d = ok(disturbance_weight(rho, &l));
     assert_eq!(ok(hinf_weight_with(&b, r, &d)), general);
@@ -589,6 +597,47 @@ fn dynamic_hinf_weight_with_and_without_an_explicit_identity() {
     let mut bn = b;
     bn[(3, 1)] = f64::NAN;
     assert_eq!(hinf_weight_dyn(4, 2, bn.as_slice(), r, rho, None, &mut s), Err(RiccatiError::NonFiniteInput));
+}
+
+#[test]
+fn hinf_weight_refuses_scalars_and_products_out_of_range() {
+    fn invalid<T>(what: &'static str) -> Result<T, RiccatiError> {
+        Err(RiccatiError::InvalidArgument { what })
+    }
+    let b = SMatrix::<f64, 2, 1>::new(1.0, -2.0);
+    let eye = SMatrix::<f64, 2, 2>::identity();
+    let mut s = [0.0; 4];
+    // 2/r overflows below r = 2/f64::MAX; ρ⁻² leaves the range where ρ² is no normal number.
+    assert_eq!(hinf_weight(&b, 1e-309, 5.0, &eye), invalid("r is too small: 2/r overflows"));
+    assert_eq!(hinf_weight(&b, 1e-300, 1e-160, &eye), invalid("rho is too small: 1/rho² is out of the double range"));
+    assert_eq!(disturbance_weight(1.4e-154, &eye), invalid("rho is too small: 1/rho² is out of the double range"));
+    assert_eq!(
+        hinf_weight_dyn(2, 1, b.as_slice(), 1e-309, 5.0, None, &mut s),
+        invalid("r is too small: 2/r overflows")
+    );
+    // A huge ρ is the LQR limit: ρ⁻² = 0.
+    assert_eq!(ok(hinf_weight(&b, 2.0, 1e200, &eye)), b * b.transpose());
+    // 2/r = 2e300 scales B first, so that (2/r)·b_i·b_j = 2e-100 b_i b_j is not lost to an
+    // underflowing b_i b_j = 1e-400 (it came out 0).
+    let tiny = b * 1e-200;
+    let weight = ok(hinf_weight(&tiny, 1e-300, 1e200, &eye));
+    let expected = b * b.transpose() * 2e-100;
+    assert!((weight - expected).abs().max() <= 4.0 * f64::EPSILON * expected.abs().max(), "{weight}");
+    // Products out of range: S overflows, or a term (2/r)·b_2 = 2e-310 below the normal range
+    // loses bits that b_1 = 1e100 then multiplies (S_21 = 2e-210, up to 5e-224 off).
+    let huge = b * 1e200;
+    let overflow = "S = (2/r) B Bᵀ − ρ⁻² L Lᵀ overflows";
+    assert_eq!(hinf_weight(&huge, 0.01, 5.0, &eye), invalid(overflow));
+    assert_eq!(hinf_weight(&b, 0.01, 1.0, &(eye * 1e200)), invalid(overflow));
+    assert_eq!(hinf_weight_dyn(2, 1, huge.as_slice(), 0.01, 5.0, None, &mut s), invalid(overflow));
+    let spread = SMatrix::<f64, 2, 1>::new(1e100, 1e-300);
+    let underflow = "S = (2/r) B Bᵀ − ρ⁻² L Lᵀ underflows in double precision (B, L, r or rho too badly scaled)";
+    assert_eq!(hinf_weight(&spread, 1e10, 5.0, &eye), invalid(underflow));
+    assert_eq!(hinf_weight_dyn(2, 1, spread.as_slice(), 1e10, 5.0, None, &mut s), invalid(underflow));
+    // At r = 2 (2/r = 1) no factor falls below the range; b_2·b_2 = 1e-600 is S's own entry,
+    // rounded to 0, not refused.
+    let exact = ok(hinf_weight(&spread, 2.0, 1e200, &eye));
+    assert_eq!(exact, SMatrix::<f64, 2, 2>::new(1e200, 1e-200, 1e-200, 0.0));
 }
 
 #[test]
