@@ -350,10 +350,7 @@ fn weight_scalars_refused(r: f64, rho: f64) -> bool {
 
 /// ... or a product of the weight's formation (2/r)·b_i·b_j, ρ⁻²·l_i·l_j over- or underflowing:
 /// S near the top of the range, or a nonzero factor (2/r)·b_i, ρ⁻²·l_i below the normal range.
-fn weight_refusable<const N: usize>(b: &SMatrix<f64, N, 2>, r: f64, rho: f64, l: &SMatrix<f64, N, N>) -> bool {
-    if weight_scalars_refused(r, rho) {
-        return true;
-    }
+fn weight_products_refusable<const N: usize>(b: &SMatrix<f64, N, 2>, r: f64, rho: f64, l: &SMatrix<f64, N, N>) -> bool {
     let (wb, wl) = (2.0 / r, 1.0 / (rho * rho));
     let big = |w: f64, m: &[f64]| m.iter().any(|&x| m.iter().any(|&y| (w * x * y).abs() >= 1e300 / m.len() as f64));
     let low = |w: f64, m: &[f64]| m.iter().any(|&x| x != 0.0 && (w * x).abs() < f64::MIN_POSITIVE);
@@ -385,7 +382,10 @@ fn run<const N: usize>(bytes: &mut Bytes<'_>) {
                 match e {
                     RiccatiError::NonFiniteInput => assert!(!inputs_finite, "NonFiniteInput from finite B, r, rho, L"),
                     RiccatiError::InvalidArgument { .. } => {
-                        assert!(inputs_finite && weight_refusable(&b, r, rho, &l), "{e:?} for r = {r}, rho = {rho}")
+                        // r and ρ are checked first, then B and L.
+                        let refusable = weight_scalars_refused(r, rho)
+                            || (inputs_finite && weight_products_refusable(&b, r, rho, &l));
+                        assert!(r.is_finite() && rho.is_finite() && refusable, "{e:?} for r = {r}, rho = {rho}")
                     }
                     other => panic!("hinf_weight returned {other:?}"),
                 }

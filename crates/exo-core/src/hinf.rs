@@ -125,11 +125,12 @@ impl HinfSettings {
         if !finite(&self.q) || crate::filter::psd(&self.q, "Q").is_err() {
             return fail("Q", "finite, symmetric positive semidefinite 4x4");
         }
-        if !(self.r.is_finite() && self.r > 0.0) {
-            return fail("r", "finite and > 0");
+        // The H∞ weight's own range: 2/r and 1/ρ² finite (riccati::hinf_weight).
+        if riccati::weight_scalars(self.r, 1.0).is_err() {
+            return fail("r", "finite and > 0, with 2/r finite (r >= 1.12e-308)");
         }
-        if !(self.rho.is_finite() && self.rho > 0.0) {
-            return fail("rho", "finite and > 0");
+        if riccati::weight_scalars(1.0, self.rho).is_err() {
+            return fail("rho", "finite and > 0, with 1/rho² finite (rho >= 1.49e-154)");
         }
         if !finite(&self.l) {
             return fail("L", "finite 4x4");
@@ -369,8 +370,14 @@ mod tests {
         let bad = HinfSettings { r: 0.0, ..HinfSettings::default() };
         assert_eq!(
             HinfController::new(model(), bad).err(),
-            Some(ConfigError::Setting { name: "r", allowed: "finite and > 0" })
+            Some(ConfigError::Setting { name: "r", allowed: "finite and > 0, with 2/r finite (r >= 1.12e-308)" })
         );
+        for (r, rho, name) in [(1e-309, 10.0, "r"), (0.01, 1e-160, "rho")] {
+            let bad = HinfSettings { r, rho, ..HinfSettings::default() };
+            assert!(
+                matches!(HinfController::new(model(), bad), Err(ConfigError::Setting { name: n, .. }) if n == name)
+            );
+        }
         let mut q = Mat4::identity();
         q[(0, 1)] = 1.0;
         let bad = HinfSettings { q, ..HinfSettings::default() };

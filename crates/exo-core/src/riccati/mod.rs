@@ -452,10 +452,10 @@ fn check_weight_scalars(r: f64, rho: f64) -> Result<(), RiccatiError> {
 }
 
 /// The scalars (2/r, ρ⁻²) of the H∞ weight, for r and ρ finite and > 0 whose 2/r is finite
-/// (r ≥ 2/f64::MAX ≈ 1.1e-308) and whose ρ² is a normal number (ρ ≥ 1.5e-154: below, ρ⁻²
+/// (r ≥ 2/f64::MAX ≈ 1.12e-308) and whose ρ² is a normal number (ρ ≥ 1.49e-154: below, ρ⁻²
 /// overflows or comes from a ρ² that kept fewer than 53 bits). A huge ρ gives ρ⁻² = 0, the
 /// LQR limit.
-fn weight_scalars(r: f64, rho: f64) -> Result<(f64, f64), RiccatiError> {
+pub(crate) fn weight_scalars(r: f64, rho: f64) -> Result<(f64, f64), RiccatiError> {
     check_weight_scalars(r, rho)?;
     let control = 2.0 / r;
     if !control.is_finite() {
@@ -555,7 +555,7 @@ fn scaled_gram<const N: usize, const K: usize>(
 }
 
 /// The H∞ weight S = (2/r) B Bᵀ − (1/ρ²) L Lᵀ (symmetric, typically indefinite).
-/// `r` and `rho` must be finite and > 0, with 2/r finite (r ≥ 1.1e-308) and ρ ≥ 1.5e-154 (ρ²
+/// `r` and `rho` must be finite and > 0, with 2/r finite (r ≥ 1.12e-308) and ρ ≥ 1.49e-154 (ρ²
 /// a normal number); B and L finite, and S within the double range (`InvalidArgument`
 /// otherwise, as for products below the range that would change S by more than its rounding).
 pub fn hinf_weight<const N: usize, const M: usize, const K: usize>(
@@ -565,6 +565,11 @@ pub fn hinf_weight<const N: usize, const M: usize, const K: usize>(
     l: &SMatrix<f64, N, K>,
 ) -> Result<SMatrix<f64, N, N>, RiccatiError> {
     check_weight_scalars(r, rho)?;
+    // Non-finite data before the range of D's products (B = NaN with an overflowing ρ⁻²LLᵀ is
+    // NonFiniteInput, as when D is in range).
+    if !b.iter().all(|v| v.is_finite()) {
+        return Err(RiccatiError::NonFiniteInput);
+    }
     hinf_weight_with(b, r, &disturbance_weight(rho, l)?)
 }
 

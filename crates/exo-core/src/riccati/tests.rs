@@ -634,6 +634,15 @@ fn hinf_weight_refuses_scalars_and_products_out_of_range() {
     let underflow = "S = (2/r) B Bᵀ − ρ⁻² L Lᵀ underflows in double precision (B, L, r or rho too badly scaled)";
     assert_eq!(hinf_weight(&spread, 1e10, 5.0, &eye), invalid(underflow));
     assert_eq!(hinf_weight_dyn(2, 1, spread.as_slice(), 1e10, 5.0, None, &mut s), invalid(underflow));
+    // Non-finite data come first, also where ρ⁻²LLᵀ overflows (fuzzing:
+    // regressions/riccati-weight-nan-before-overflow).
+    let nan = SMatrix::<f64, 2, 1>::new(f64::NAN, 1.0);
+    assert_eq!(hinf_weight(&nan, 0.01, 1.0, &(eye * 1e200)), Err(RiccatiError::NonFiniteInput));
+    let l_huge = (eye * 1e200).as_slice().to_vec();
+    assert_eq!(
+        hinf_weight_dyn(2, 1, nan.as_slice(), 0.01, 1.0, Some((2, &l_huge)), &mut s),
+        Err(RiccatiError::NonFiniteInput)
+    );
     // At r = 2 (2/r = 1) no factor falls below the range; b_2·b_2 = 1e-600 is S's own entry,
     // rounded to 0, not refused.
     let exact = ok(hinf_weight(&spread, 2.0, 1e200, &eye));
