@@ -46,6 +46,23 @@ pub(crate) struct Factor<'a, const LD: usize> {
     pub exp: i32,
 }
 
+impl<const LD: usize> Factor<'_, LD> {
+    /// The factor of 2^k S (the solver's scaling), or `None` where a nonzero weight (of W's
+    /// values) or the shift would fall below the normal range: the factor is then unusable,
+    /// and the refinement works on the rounded S. Fuzzing: B = [1e300, 1e-6, …] with
+    /// 2/r = 2e-300 gives S up to 2e300, whose scaling by 2^−996 took the weights to 0, and the
+    /// refinement solved the equation with S = 0 (reporting a residual of 5e-17).
+    pub(crate) fn rescaled(self, k: i32) -> Option<Self> {
+        let exp = self.exp.checked_add(k)?;
+        let values = match self.w {
+            FactorWeights::Diagonal(w) => w,
+            FactorWeights::Symmetric { k, values, .. } => values.get(..k * k).unwrap_or(values),
+        };
+        let normal = |v: f64| v == 0.0 || times_pow2(v, exp).abs() >= f64::MIN_POSITIVE;
+        (values.iter().all(|&v| normal(v)) && normal(self.shift)).then_some(Self { exp, ..self })
+    }
+}
+
 /// The scale of the relative residual, ‖ |Q| + |Aᵀ||P| + |P||A| + |P||S||P| ‖_F: the
 /// componentwise magnitude of the terms of the equation, so that the rounding level of
 /// evaluating R is a small multiple of ε whatever the structure of A, S and Q.

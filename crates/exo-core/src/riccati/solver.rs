@@ -95,7 +95,7 @@ pub(crate) fn solve<const NS: usize, const MS: usize>(
         s: MatRef::new(&s),
         q: MatRef::new(&q),
         warm: warm.as_ref().map(MatRef::new),
-        factor: inputs.factor.map(|f| Factor { exp: f.exp + ka - kb, ..f }),
+        factor: inputs.factor.and_then(|f| f.rescaled(ka - kb)),
     };
     let result = solve_in_range::<NS, MS>(&inner, p, work, settings);
     let largest = dense::max_abs(n, n, p.rb());

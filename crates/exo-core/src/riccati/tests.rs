@@ -1030,3 +1030,25 @@ fn care_weight_refuses_products_out_of_range() {
     // Well-scaled data are formed as before: B = [1, 2], R = diag(2, 4) gives 1/2 + 4/4.
     assert_eq!(ok(weight(1, &[1.0, 2.0], &[2.0, 0.0, 0.0, 4.0]))[0], 1.5);
 }
+
+/// A factor whose weights the solver's exact scaling would take below the normal range is not
+/// used (fuzzing: regressions/riccati-factored-weight-scaled-below-range). B = [1e-6, 1e300]ᵀ
+/// with 2/r = 2e-300 gives S22 = 2e300 against Q = 1e-300·I, scaled by 2^−997 each way, which
+/// took the weight 2e-300 to 0: the refinement solved the equation with S = 0 (P = Q/2).
+#[test]
+fn a_factor_scaled_below_the_range_is_not_used() {
+    let (a, q) = ([-1.0, 0.0, 0.0, -1.0], [1e-300, 0.0, 0.0, 1e-300]);
+    let (b, r) = ([1e-6, 1e300], 1e300);
+    let mut s = [0.0; 4];
+    ok(hinf_weight_dyn(2, 1, &b, r, 1e300, None, &mut s));
+    let weights = [2.0 / r];
+    let factor = WeightFactor { columns: &b, weights: FactorWeights::Diagonal(&weights), shift: 0.0 };
+    let (mut plain, mut factored) = ([0.0; 4], [0.0; 4]);
+    ok(solve_dyn(2, &a, &s, &q, None, &mut plain, &RiccatiSettings::default()));
+    ok(solve_dyn_factored(2, &a, &s, &q, Some(&factor), None, &mut factored, &RiccatiSettings::default()));
+    let (p, pf) = (SMatrix::<f64, 2, 2>::from_column_slice(&plain), SMatrix::<f64, 2, 2>::from_column_slice(&factored));
+    assert!((p - pf).abs().max() <= 1e-13 * p.abs().max(), "plain {p} factored {pf}");
+    // Not the Lyapunov solution Q/2 of S = 0: P22 solves −2p + 1e-300 − 2e300 p² = 0.
+    let p22 = (-2.0 + (4.0 + 4.0 * s[3] * 1e-300).sqrt()) / (2.0 * s[3]);
+    assert!((pf[(1, 1)] - p22).abs() <= 1e-3 * p22, "P22 = {:e}, expected ≈ {p22:e}", pf[(1, 1)]);
+}
