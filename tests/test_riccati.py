@@ -646,6 +646,24 @@ def test_unbalanced_weights_are_solved_in_the_balanced_frame():
     assert rel(P, sl.solve_continuous_are(A, B, Q * 2.0**20, np.eye(2) * 2.0**20)) <= 1e-12
 
 
+def test_hinf_weight_of_scaled_b_and_r_gives_the_same_solution():
+    # (βB, β²r) gives the same S = Σ ((2/r)·b_i)·b_j to the bit for powers of two β, so the same
+    # P, also where B Bᵀ overflows (β = 2^510: |βB| ≈ 1e155): formed as (BBᵀ)·(2/r), that
+    # weight overflowed, and (B, r) = (1e-200, 1e-300) gave S = 0.
+    A, B = EXO.jacobians(np.array([0.2, 1.0, 0.5, -1.0]), np.array([3.0, 1.0]))
+    Q, r, rho = np.diag([100.0, 1.0, 100.0, 1.0]), 0.01, 5.0
+    P0 = exohinf.hinf_care(A, B, Q, r, rho)
+    for k in [200, 500, 510, -200, -480]:
+        beta = 2.0**k
+        assert np.array_equal(exohinf.hinf_care(A, B * beta, Q, r * beta * beta, rho), P0), k
+    # Where B's products reach 2e300 against a weight of 2e-300, the solver's scaled frame took
+    # the refinement's factor weights to 0 (it solved S = 0: P = Q/2); the factor is now dropped.
+    P = exohinf.hinf_care(-np.eye(2), [[1e-6], [1e300]], np.eye(2) * 1e-300, 1e300, 1e300)
+    s22 = 2e-300 * 1e300 * 1e300
+    p22 = (-2.0 + math.sqrt(4.0 + 4.0 * s22 * 1e-300)) / (2.0 * s22)
+    assert abs(P[1, 1] - p22) <= 1e-13 * p22 and abs(P[0, 0] - 5e-301) <= 1e-13 * 5e-301, P
+
+
 def test_a_solution_float64_cannot_hold_is_a_typed_error():
     # −2ap + q = 0 (B = 0): p = q/(2|a|).
     assert exohinf.care([[-(2.0**-100)]], [[0.0]], [[2.0**900]], [[1.0]])[0, 0] == 2.0**999
