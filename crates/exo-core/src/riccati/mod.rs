@@ -498,13 +498,13 @@ impl WeightEntry {
         for (xi, xj) in pairs.clone() {
             e.value += w * xi * xj;
         }
-        e.magnitude = e.value.abs();
         if low {
-            e.magnitude = 0.0;
             for (xi, xj) in pairs {
                 e.magnitude += (w * xi * xj).abs();
                 e.lost += lost_in_product(w, xi) * xj.abs();
             }
+        } else {
+            e.magnitude = e.value.abs();
         }
         e
     }
