@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# The real-time stack computes the same bits when built for the machine's own CPU
-# (`-C target-cpu=native`: AVX, FMA, ... where the baseline x86-64 build has SSE2) as in the
-# baseline build that the Python wheel and the tests use: the fingerprint of
-# crates/exo-sim/examples/fingerprint.rs from both builds must be equal.
+# The real-time stack computes the same bits in every build for x86-64: the portable x86-64
+# target (SSE2), the default x86-64-v3 (AVX2, FMA: .cargo/config.toml) and the machine's own
+# CPU (`-C target-cpu=native`, AVX-512 where it has it): the fingerprint of
+# crates/exo-sim/examples/fingerprint.rs must be equal in all three.
 #
 #     scripts/same-bits.sh
 #
@@ -15,11 +15,20 @@ run() {
     cargo build --quiet --release -p exo-sim --example fingerprint
     "${CARGO_TARGET_DIR:-target}/release/examples/fingerprint"
 }
-baseline=$(run)
+default=$(run)
+if [ "$(uname -m)" != x86_64 ]; then
+    native=$(CARGO_TARGET_DIR=target/native RUSTFLAGS="-C target-cpu=native" run)
+    echo "default: $default"
+    echo "native:  $native"
+    [ "$default" = "$native" ] || { echo "the build for this CPU computes different bits from the default build" >&2; exit 1; }
+    exit 0
+fi
+portable=$(CARGO_TARGET_DIR=target/portable RUSTFLAGS="-C target-cpu=x86-64" run)
 native=$(CARGO_TARGET_DIR=target/native RUSTFLAGS="-C target-cpu=native" run)
-echo "baseline: $baseline"
-echo "native:   $native"
-if [ "$baseline" != "$native" ]; then
-    echo "the build for this CPU computes different bits from the baseline build" >&2
+echo "portable x86-64: $portable"
+echo "x86-64-v3:       $default"
+echo "native:          $native"
+if [ "$portable" != "$default" ] || [ "$native" != "$default" ]; then
+    echo "the builds for different x86-64 CPUs compute different bits" >&2
     exit 1
 fi

@@ -5,6 +5,10 @@ independent NumPy implementation of the same equations, used as the oracle of th
 State x = [θ1, θ̇1, θ2, θ̇2] (rad, rad/s), input u = [τ1, τ2] (N·m).
 """
 
+from exohinf import _cpu
+
+_cpu.check()  # before the compiled core is loaded (see exohinf/_cpu.py)
+
 from exohinf._errors import (
     ExohinfError,
     InputError,
