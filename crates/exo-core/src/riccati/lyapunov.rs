@@ -372,15 +372,26 @@ impl Elimination<'_> {
         if COL >= dim {
             return Ok(());
         }
-        let mut row = COL;
-        let mut best = k[COL][COL].abs();
-        for r in COL + 1..dim {
+        // The first row of largest |k[r][COL]| (r ≥ COL): two interleaved scans, then the larger
+        // of their results (the lower row on a tie), half the chain of compares of one scan.
+        let (mut even, mut even_row) = (k[COL][COL].abs(), COL);
+        let (mut odd, mut odd_row) = (f64::NEG_INFINITY, COL + 1);
+        for r in (COL + 2..dim).step_by(2) {
             let v = k[r][COL].abs();
-            if v > best {
-                best = v;
-                row = r;
+            if v > even {
+                even = v;
+                even_row = r;
             }
         }
+        for r in (COL + 1..dim).step_by(2) {
+            let v = k[r][COL].abs();
+            if v > odd {
+                odd = v;
+                odd_row = r;
+            }
+        }
+        let (best, row) =
+            if odd > even || (odd == even && odd_row < even_row) { (odd, odd_row) } else { (even, even_row) };
         if !(best > self.tiny) {
             return Err(LyapunovError::Singular);
         }

@@ -93,7 +93,7 @@
 //! small elimination) and Bartels–Stewart above (see `lyapunov`). The refinement step after the
 //! Schur method evaluates the residual in double-double arithmetic (see
 //! [`RiccatiSettings::refine_above`] for why). With [`RiccatiSettings::spectra`] off, the
-//! acceptance tests use a Cholesky factorization (P ≻ 0) and the Routh–Hurwitz criterion
+//! acceptance tests use an LDLᵀ factorization (P ≻ 0) and the Routh–Hurwitz criterion
 //! (A − SP Hurwitz, n ≤ 4) instead of eigenvalues.
 
 // Every acceptance test is written `!(x > limit)` on purpose: a NaN must fail it, and
@@ -343,7 +343,7 @@ pub struct RiccatiSettings {
     /// max Re λ(A − SP) (the QR iteration on the closed loop). Default `true`.
     ///
     /// With `false` the acceptance tests use certificates instead and those three fields are
-    /// NaN: P ≻ 0 by a Cholesky factorization whose pivots all exceed 8nε·max P_ii, and
+    /// NaN: P ≻ 0 by an LDLᵀ factorization whose pivots all exceed 8nε·max P_ii, and
     /// A − SP Hurwitz by the Routh–Hurwitz criterion on its characteristic polynomial
     /// (Faddeev–LeVerrier; n ≤ 4), each test passing only with a relative margin of 1e-10; an
     /// inconclusive test (inside the margin, or n > 4) falls back to the eigenvalues. This is

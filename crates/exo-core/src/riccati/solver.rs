@@ -233,9 +233,11 @@ enum Verdict {
 
 const MARGIN: f64 = 1e-10;
 
-/// P ≻ 0 by Cholesky: every pivot must exceed 8nε·max P_ii (a negative pivot below minus that
-/// is a definite "no"; anything between is inconclusive).
-fn cholesky_certificate<const NS: usize>(n: usize, p: MatRef<'_, NS>, l: &mut MatMut<'_, NS>) -> Verdict {
+/// P ≻ 0 by the LDLᵀ factorization (Cholesky's without its square roots, which would lie on
+/// the chain of dependent operations): every pivot d_j (= the square of Cholesky's diagonal)
+/// must exceed 8nε·max P_ii (a negative pivot below minus that is a definite "no"; anything
+/// between is inconclusive). `u` holds L D below its diagonal.
+fn ldlt_certificate<const NS: usize>(n: usize, p: MatRef<'_, NS>, u: &mut MatMut<'_, NS>) -> Verdict {
     let mut maxdiag = 0.0f64;
     for i in 0..n {
         if p[(i, i)] > maxdiag {
@@ -246,23 +248,23 @@ fn cholesky_certificate<const NS: usize>(n: usize, p: MatRef<'_, NS>, l: &mut Ma
         return Verdict::No;
     }
     let floor = 8.0 * n as f64 * f64::EPSILON * maxdiag;
+    let mut l = [[0.0f64; NS]; NS];
     for j in 0..n {
         let mut d = p[(j, j)];
         for k in 0..j {
-            d -= l[(j, k)] * l[(j, k)];
+            d -= u[(j, k)] * l[k][j];
         }
         if !(d > floor) {
             return if d < -floor { Verdict::No } else { Verdict::Inconclusive };
         }
-        let r = crate::float::sqrt(d);
-        l[(j, j)] = r;
-        let inv = 1.0 / r;
+        let inv = 1.0 / d;
         for i in j + 1..n {
             let mut v = p[(i, j)];
             for k in 0..j {
-                v -= l[(i, k)] * l[(j, k)];
+                v -= u[(i, k)] * l[k][j];
             }
-            l[(i, j)] = v * inv;
+            u[(i, j)] = v;
+            l[j][i] = v * inv;
         }
     }
     Verdict::Yes
@@ -345,9 +347,9 @@ fn routh_hurwitz_certificate<const NS: usize>(
     verdict
 }
 
-/// F Hurwitz by Lyapunov's theorem, for a P ≻ 0 (`p`, certified by [`cholesky_certificate`]):
+/// F Hurwitz by Lyapunov's theorem, for a P ≻ 0 (`p`, certified by [`ldlt_certificate`]):
 /// W = −(FᵀP + PF) ≻ 0 implies Re λ < 0 for every eigenvalue (F v = λ v gives
-/// v*Wv = −2 Re λ · v*Pv). W − δI must pass the Cholesky certificate, δ = 2(n + 1)ε‖P‖_F‖F‖_F
+/// v*Wv = −2 Re λ · v*Pv). W − δI must pass the LDLᵀ certificate, δ = 2(n + 1)ε‖P‖_F‖F‖_F
 /// bounding the rounding of W's evaluation in the 2-norm. Only sufficient: the Riccati solution
 /// is a Lyapunov function of its closed loop when Q + PSP ≻ 0 (always for S ⪰ 0, for the
 /// H∞ equation when ρ is not too close to its minimum); anything else is inconclusive, for
@@ -363,7 +365,7 @@ fn lyapunov_certificate<const NS: usize>(n: usize, p: MatRef<'_, NS>, f: MatRef<
             w[(i, j)] = -(x[(i, j)] + x[(j, i)]) - if i == j { delta } else { 0.0 };
         }
     }
-    match cholesky_certificate(n, w.rb(), &mut MatMut::new(&mut l)) {
+    match ldlt_certificate(n, w.rb(), &mut MatMut::new(&mut l)) {
         Verdict::Yes => Verdict::Yes,
         _ => Verdict::Inconclusive,
     }
@@ -389,7 +391,7 @@ fn accept<const NS: usize>(
     // of the underflow range, where a P of size 1e-306 has subnormal entries and the tests'
     // own products lose all relative accuracy (fuzzing: regressions/riccati-pd-underflow).
     let k = scale_to_unit(n, p, t2);
-    let pd = if settings.spectra { Verdict::Inconclusive } else { cholesky_certificate(n, t2.rb(), t1) };
+    let pd = if settings.spectra { Verdict::Inconclusive } else { ldlt_certificate(n, t2.rb(), t1) };
     out.pd = match pd {
         Verdict::Yes => true,
         Verdict::No => false,
