@@ -44,10 +44,10 @@ pub(crate) struct LyapunovInfo {
 pub(crate) const KRONECKER_MAX_ORDER: usize = 4;
 const KDIM: usize = KRONECKER_MAX_ORDER * (KRONECKER_MAX_ORDER + 1) / 2;
 /// A stored row of the Kronecker system: KDIM coefficients, the right-hand side, and one
-/// padding entry, so that `eliminate` updates whole rows in aligned groups of four entries
-/// (one AVX vector; two SSE2 pairs).
+/// padding entry, so that `eliminate` updates whole rows in pairs of entries.
 const ROW: usize = KDIM + 2;
-const _: () = assert!(KDIM & 1 == 0 && ROW.is_multiple_of(4));
+// `eliminate` and `resolve` work in pairs up to an even end inside the storage.
+const _: () = assert!(KDIM & 1 == 0 && ROW & 1 == 0);
 
 /// Workspace of a Lyapunov solve: three n×n blocks, and the last Kronecker factorization
 /// (for [`resolve`]).
@@ -63,11 +63,8 @@ pub(crate) struct LyapunovWork<'a, const LD: usize> {
 /// multipliers below the diagonal of the rows `lower` (row r's multiplier of pivot step c in
 /// `lower[r][c]`, interchanged with the rows as LAPACK's `dgetrf` does), the original index of
 /// each final row in `order`, the pivots' reciprocals in `inv_pivot`; `dim` 0 until a
-/// factorization succeeded. Aligned to a cache line, so that every group of four entries of a
-/// row (rows are 96 bytes apart) lies within one line: from an 8-byte aligned start a third of
-/// the elimination's vector loads and stores straddled two lines (3.5 % of the warm solve).
+/// factorization succeeded.
 #[derive(Clone)]
-#[repr(align(64))]
 pub(crate) struct KroneckerLu {
     k: [[f64; ROW]; KDIM],
     lower: [[f64; KDIM]; KDIM],
@@ -213,8 +210,8 @@ fn packed(p: usize, q: usize) -> usize {
 /// Fᵀ X + X F = C for n = LD ≤ [`KRONECKER_MAX_ORDER`] by the symmetric Kronecker form (the
 /// order a compile-time constant, so every loop below has constant bounds). The system is
 /// stored by rows (`k[row][col]`, the right-hand side as entry `KDIM`): a row interchange moves
-/// two whole rows, and each elimination update runs along a contiguous row in aligned groups
-/// of four, so that every vector load reads what one earlier vector store wrote. (Stored by
+/// two whole rows, and each elimination update runs along a contiguous row in aligned pairs,
+/// so that every load of a pair reads what one earlier store of a pair wrote. (Stored by
 /// columns, each interchange wrote single entries that the next pair loads straddled, and
 /// the elimination spent half the warm solve's time waiting on memory.) The factorization
 /// stays in `lu`.
@@ -365,10 +362,9 @@ impl Elimination<'_> {
     /// Gaussian elimination with partial pivoting on pivot column `COL`, the interchange into
     /// `order` and `lower`, the multipliers into `lower`'s column COL; nothing when COL ≥ dim.
     ///
-    /// The rows below the pivot are updated from the column `COL & !3` to the end of the
-    /// storage, so that the update runs in aligned groups of four: the up to four columns it
-    /// covers at or left of the pivot column are scratch from here on (their multipliers are
-    /// in `lower`).
+    /// The rows below the pivot are updated from the even column `COL & !1` to the end of the
+    /// storage, so that the update runs in aligned pairs: the one or two columns it covers at
+    /// or left of the pivot column are scratch from here on (their multipliers are in `lower`).
     #[inline(always)]
     #[allow(clippy::needless_range_loop)] // index loops with constant bounds: these unroll, iterators did not
     fn eliminate<const COL: usize>(&mut self) -> Result<(), LyapunovError> {
@@ -407,7 +403,7 @@ impl Elimination<'_> {
         let Some(pivot_row) = above.last() else { return Err(LyapunovError::Singular) };
         let inv = 1.0 / pivot_row[COL];
         self.inv_pivot[COL] = inv;
-        let start = COL & !3;
+        let start = COL & !1;
         for r in COL + 1..dim {
             let update = &mut below[r - COL - 1];
             let factor = update[COL] * inv;
