@@ -21,8 +21,9 @@ reproduce: $(VENV)/.installed
 
 # The release run includes tests/no_panic.rs, the link-time proof that the real-time path has
 # no panic branch (it needs optimized code); the debug run checks the clamped indexing's asserts.
-# same-bits.sh: the build for this machine's CPU (-C target-cpu=native) computes the bits of the
-# baseline build (a fingerprint of closed-loop runs and Riccati solves; one more release build).
+# same-bits.sh: the portable x86-64 build and the build for this machine's CPU (-C target-cpu=native)
+# compute the bits of the default x86-64-v3 build (a fingerprint of closed-loop runs and Riccati
+# solves; two more release builds).
 # stubtest: the hand-written stubs python/exohinf/_exohinf.pyi against the built extension;
 # mypy: the package, tests and benches against those stubs (seconds each; before the long pytest run).
 test: $(VENV)/.installed

@@ -17,6 +17,18 @@ mod rt;
 mod safety;
 mod sim;
 
+// Python allocates every object 16-byte aligned, so a pyclass must not ask for more: with a
+// 64-byte aligned solver workspace inside `HinfController`, the compiler moved it with aligned
+// AVX loads that faulted on the object (tests/test_batch.py). The classes that hold core state:
+const _: () = {
+    const PYTHON_OBJECT_ALIGN: usize = 16;
+    assert!(core::mem::align_of::<control::PyHinfController>() <= PYTHON_OBJECT_ALIGN);
+    assert!(core::mem::align_of::<filter::PyHinfKalmanFilter>() <= PYTHON_OBJECT_ALIGN);
+    assert!(core::mem::align_of::<filter::PyLinearHinfFilter>() <= PYTHON_OBJECT_ALIGN);
+    assert!(core::mem::align_of::<lifecycle::PyExoController>() <= PYTHON_OBJECT_ALIGN);
+    assert!(core::mem::align_of::<safety::PySafeController>() <= PYTHON_OBJECT_ALIGN);
+};
+
 #[pymodule]
 fn _exohinf(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<model::PyExoParams>()?;
