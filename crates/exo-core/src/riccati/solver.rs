@@ -817,7 +817,40 @@ fn build_hamiltonian<const NS: usize, const MS: usize>(
 
 #[cfg(test)]
 mod tests {
-    use super::{lyapunov_certificate, MatRef, Verdict};
+    use super::{ldlt_certificate, lyapunov_certificate, MatMut, MatRef, Verdict};
+
+    /// The P ≻ 0 verdict of the symmetric 4×4 `p` (rows = columns).
+    fn definite(p: [[f64; 4]; 4]) -> Verdict {
+        ldlt_certificate(4, MatRef::new(&p), &mut MatMut::new(&mut [[f64::NAN; 4]; 4]))
+    }
+
+    #[test]
+    fn ldlt_certificate_decides_definiteness_with_a_rounding_margin() {
+        let tridiagonal = [[4.0, 2.0, 0.0, 0.0], [2.0, 5.0, 1.0, 0.0], [0.0, 1.0, 6.0, 2.0], [0.0, 0.0, 2.0, 7.0]];
+        assert!(definite(tridiagonal) == Verdict::Yes);
+        // The Hilbert matrix (λ_min = 9.7e-5 of λ_max = 1.5): definite beyond the margin.
+        let hilbert: [[f64; 4]; 4] = core::array::from_fn(|i| core::array::from_fn(|j| 1.0 / (i + j + 1) as f64));
+        assert!(definite(hilbert) == Verdict::Yes);
+        // One negative eigenvalue of unit size: a definite "no", wherever it sits.
+        let mut indefinite = tridiagonal;
+        indefinite[2][2] = -6.0;
+        assert!(definite(indefinite) == Verdict::No);
+        assert!(
+            definite([[-1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+                == Verdict::No
+        );
+        // No positive diagonal entry: "no" before any pivot.
+        assert!(definite([[0.0; 4]; 4]) == Verdict::No);
+        // Rank one plus 1e-17·I: the second pivot is inside the margin 8nε·max P_ii ≈ 1.4e-14.
+        let v = [1.0, 2.0, 3.0, 4.0];
+        let nearly_singular: [[f64; 4]; 4] =
+            core::array::from_fn(|i| core::array::from_fn(|j| v[i] * v[j] + if i == j { 1e-17 } else { 0.0 }));
+        assert!(definite(nearly_singular) == Verdict::Inconclusive);
+        // A NaN is never certified.
+        let mut nan = tridiagonal;
+        (nan[1][3], nan[3][1]) = (f64::NAN, f64::NAN);
+        assert!(definite(nan) == Verdict::Inconclusive);
+    }
 
     fn certify(p: [[f64; 2]; 2], f: [[f64; 2]; 2]) -> Verdict {
         lyapunov_certificate(2, MatRef::new(&p), MatRef::new(&f))
