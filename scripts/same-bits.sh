@@ -16,19 +16,17 @@ run() {
     "${CARGO_TARGET_DIR:-target}/release/examples/fingerprint"
 }
 default=$(run)
-if [ "$(uname -m)" != x86_64 ]; then
-    native=$(CARGO_TARGET_DIR=target/native RUSTFLAGS="-C target-cpu=native" run)
-    echo "default: $default"
-    echo "native:  $native"
-    [ "$default" = "$native" ] || { echo "the build for this CPU computes different bits from the default build" >&2; exit 1; }
-    exit 0
-fi
-portable=$(CARGO_TARGET_DIR=target/portable RUSTFLAGS="-C target-cpu=x86-64" run)
 native=$(CARGO_TARGET_DIR=target/native RUSTFLAGS="-C target-cpu=native" run)
-echo "portable x86-64: $portable"
-echo "x86-64-v3:       $default"
-echo "native:          $native"
-if [ "$portable" != "$default" ] || [ "$native" != "$default" ]; then
-    echo "the builds for different x86-64 CPUs compute different bits" >&2
+echo "default (x86-64-v3 on x86-64): $default"
+echo "native:                        $native"
+differ=0
+[ "$native" = "$default" ] || differ=1
+if [ "$(uname -m)" = x86_64 ]; then
+    portable=$(CARGO_TARGET_DIR=target/portable RUSTFLAGS="-C target-cpu=x86-64" run)
+    echo "portable x86-64:               $portable"
+    [ "$portable" = "$default" ] || differ=1
+fi
+if [ "$differ" = 1 ]; then
+    echo "builds for different CPUs compute different bits" >&2
     exit 1
 fi

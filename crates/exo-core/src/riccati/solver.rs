@@ -236,8 +236,8 @@ const MARGIN: f64 = 1e-10;
 /// P ≻ 0 by the LDLᵀ factorization (Cholesky's without its square roots, which would lie on
 /// the chain of dependent operations): every pivot d_j (= the square of Cholesky's diagonal)
 /// must exceed 8nε·max P_ii (a negative pivot below minus that is a definite "no"; anything
-/// between is inconclusive). `u` holds L D below its diagonal.
-fn ldlt_certificate<const NS: usize>(n: usize, p: MatRef<'_, NS>, u: &mut MatMut<'_, NS>) -> Verdict {
+/// between is inconclusive).
+fn ldlt_certificate<const NS: usize>(n: usize, p: MatRef<'_, NS>) -> Verdict {
     let mut maxdiag = 0.0f64;
     for i in 0..n {
         if p[(i, i)] > maxdiag {
@@ -248,11 +248,12 @@ fn ldlt_certificate<const NS: usize>(n: usize, p: MatRef<'_, NS>, u: &mut MatMut
         return Verdict::No;
     }
     let floor = 8.0 * n as f64 * f64::EPSILON * maxdiag;
-    let mut l = [[0.0f64; NS]; NS];
+    // u[i][j] = (L D)_ij and l[j][i] = L_ij below the diagonal.
+    let (mut u, mut l) = ([[0.0f64; NS]; NS], [[0.0f64; NS]; NS]);
     for j in 0..n {
         let mut d = p[(j, j)];
         for k in 0..j {
-            d -= u[(j, k)] * l[k][j];
+            d -= u[j][k] * l[k][j];
         }
         if !(d > floor) {
             return if d < -floor { Verdict::No } else { Verdict::Inconclusive };
@@ -261,9 +262,9 @@ fn ldlt_certificate<const NS: usize>(n: usize, p: MatRef<'_, NS>, u: &mut MatMut
         for i in j + 1..n {
             let mut v = p[(i, j)];
             for k in 0..j {
-                v -= u[(i, k)] * l[k][j];
+                v -= u[i][k] * l[k][j];
             }
-            u[(i, j)] = v;
+            u[i][j] = v;
             l[j][i] = v * inv;
         }
     }
@@ -355,7 +356,7 @@ fn routh_hurwitz_certificate<const NS: usize>(
 /// H∞ equation when ρ is not too close to its minimum); anything else is inconclusive, for
 /// [`routh_hurwitz_certificate`] to decide. One product where Routh–Hurwitz takes three.
 fn lyapunov_certificate<const NS: usize>(n: usize, p: MatRef<'_, NS>, f: MatRef<'_, NS>) -> Verdict {
-    let (mut x, mut w, mut l) = ([[0.0f64; NS]; NS], [[0.0f64; NS]; NS], [[0.0f64; NS]; NS]);
+    let (mut x, mut w) = ([[0.0f64; NS]; NS], [[0.0f64; NS]; NS]);
     let (mut x, mut w) = (MatMut::new(&mut x), MatMut::new(&mut w));
     // X = P F; FᵀP = Xᵀ (P symmetric).
     dense::matmul(n, n, n, p, f, &mut x);
@@ -365,7 +366,7 @@ fn lyapunov_certificate<const NS: usize>(n: usize, p: MatRef<'_, NS>, f: MatRef<
             w[(i, j)] = -(x[(i, j)] + x[(j, i)]) - if i == j { delta } else { 0.0 };
         }
     }
-    match ldlt_certificate(n, w.rb(), &mut MatMut::new(&mut l)) {
+    match ldlt_certificate(n, w.rb()) {
         Verdict::Yes => Verdict::Yes,
         _ => Verdict::Inconclusive,
     }
@@ -391,7 +392,7 @@ fn accept<const NS: usize>(
     // of the underflow range, where a P of size 1e-306 has subnormal entries and the tests'
     // own products lose all relative accuracy (fuzzing: regressions/riccati-pd-underflow).
     let k = scale_to_unit(n, p, t2);
-    let pd = if settings.spectra { Verdict::Inconclusive } else { ldlt_certificate(n, t2.rb(), t1) };
+    let pd = if settings.spectra { Verdict::Inconclusive } else { ldlt_certificate(n, t2.rb()) };
     out.pd = match pd {
         Verdict::Yes => true,
         Verdict::No => false,
@@ -817,11 +818,11 @@ fn build_hamiltonian<const NS: usize, const MS: usize>(
 
 #[cfg(test)]
 mod tests {
-    use super::{ldlt_certificate, lyapunov_certificate, MatMut, MatRef, Verdict};
+    use super::{ldlt_certificate, lyapunov_certificate, MatRef, Verdict};
 
     /// The P ≻ 0 verdict of the symmetric 4×4 `p` (rows = columns).
     fn definite(p: [[f64; 4]; 4]) -> Verdict {
-        ldlt_certificate(4, MatRef::new(&p), &mut MatMut::new(&mut [[f64::NAN; 4]; 4]))
+        ldlt_certificate(4, MatRef::new(&p))
     }
 
     #[test]
